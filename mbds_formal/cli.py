@@ -1,0 +1,70 @@
+"""The ``mbds`` command line.
+
+Each sub-command lives in :mod:`mbds_formal.commands` as a module with
+``add_parser(subparsers)`` and ``run(args) -> int``. Errors from
+:mod:`mbds_formal.errors` become one line on stderr and exit status 2; no
+traceback reaches the user. Output files are written atomically (see
+:func:`mbds_formal.commands.common.write_output`), so a failure never leaves a
+half-written file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from mbds_formal import __version__
+from mbds_formal.errors import MbdsError
+
+__all__ = ["main", "COMMANDS"]
+
+COMMANDS = ("compile", "solve", "bench")
+"""Sub-command modules under :mod:`mbds_formal.commands`, in help order."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, like every other error
+        self.exit(2, f"mbds: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="mbds", description="mbds-formal: specs, games and shields for safe MARL")
+    parser.add_argument("--version", action="version", version=f"mbds-formal {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMANDS:
+        try:
+            mod = importlib.import_module(f"mbds_formal.commands.{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"mbds_formal.commands.{name}":
+                continue  # a command not built yet is simply absent
+            raise
+        p = mod.add_parser(sub)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args._run(args))
+    except MbdsError as e:
+        print(f"mbds: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("mbds: interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:
+        name = getattr(e, "filename", None)
+        where = f"{name}: " if name else ""
+        print(f"mbds: {where}{e.strerror or e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,100 @@
+"""The BDD backends: ``dd.cudd`` by default, ``dd.autoref`` as the fallback.
+
+This module (with the rest of :mod:`mbds_formal.symbolic`) is the only place
+that imports ``dd``. :class:`BDDManager` is the written interface both
+backends satisfy (the subset of ``dd._abc.BDD`` that mbds-formal uses);
+:func:`new_manager` picks one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Mapping
+from typing import Any, Literal, Protocol, TypeAlias
+
+from mbds_formal.errors import BackendError
+
+__all__ = ["BDDManager", "BDDNode", "BackendName", "new_manager", "available_backends"]
+
+BDDNode: TypeAlias = Any
+"""A BDD node of the manager's backend (``dd.cudd.Function`` or ``dd.autoref.Function``)."""
+
+BackendName: TypeAlias = Literal["cudd", "autoref"]
+
+
+class BDDManager(Protocol):
+    """What mbds-formal uses of a ``dd`` BDD manager (both backends satisfy it)."""
+
+    vars: Any
+    true: BDDNode
+    false: BDDNode
+
+    def declare(self, *names: str) -> None: ...
+    def var(self, name: str) -> BDDNode: ...
+    def level_of_var(self, name: str) -> int: ...
+    def var_at_level(self, level: int) -> str: ...
+    def add_expr(self, expr: str) -> BDDNode: ...
+    def to_expr(self, u: BDDNode) -> str: ...
+    def apply(self, op: str, u: BDDNode, v: BDDNode | None = None, w: BDDNode | None = None) -> BDDNode: ...
+    def exist(self, qvars: Iterable[str], u: BDDNode) -> BDDNode: ...
+    def forall(self, qvars: Iterable[str], u: BDDNode) -> BDDNode: ...
+    def let(self, definitions: Mapping[str, Any], u: BDDNode) -> BDDNode: ...
+    def support(self, u: BDDNode, as_levels: bool = False) -> set[str]: ...
+    def pick(self, u: BDDNode, care_vars: set[str] | None = None) -> dict[str, bool] | None: ...
+    def pick_iter(self, u: BDDNode, care_vars: set[str] | None = None) -> Iterator[dict[str, bool]]: ...
+    def count(self, u: BDDNode, nvars: int | None = None) -> int: ...
+    def succ(self, u: BDDNode) -> tuple[int, BDDNode | None, BDDNode | None]: ...
+    def reorder(self, var_order: Mapping[str, int] | None = None) -> None: ...
+    def configure(self, **kw: Any) -> dict[str, Any]: ...
+
+
+def available_backends() -> list[BackendName]:
+    """The backends that import on this machine, preferred first."""
+    out: list[BackendName] = []
+    try:
+        import dd.cudd  # noqa: F401
+
+        out.append("cudd")
+    except ImportError:
+        pass
+    try:
+        import dd.autoref  # noqa: F401
+
+        out.append("autoref")
+    except ImportError:
+        pass
+    return out
+
+
+def new_manager(backend: BackendName | None = None, *, reordering: bool = False) -> BDDManager:
+    """A fresh BDD manager.
+
+    Args:
+        backend: ``"cudd"`` or ``"autoref"``; ``None`` picks ``dd.cudd`` when it
+            imports, else ``dd.autoref``.
+        reordering: enable dynamic variable reordering (off by default, so that
+            the interleaved order chosen by the caller is kept).
+
+    Raises:
+        BackendError: the requested backend does not import.
+    """
+    if backend is None:
+        names = available_backends()
+        if not names:
+            raise BackendError("no BDD backend: install dd (pip install dd)")
+        backend = names[0]
+    if backend == "cudd":
+        try:
+            import dd.cudd as mod
+        except ImportError as e:
+            raise BackendError(
+                "dd.cudd is not available; use --backend autoref or install dd with CUDD"
+            ) from e
+        bdd = mod.BDD()
+    elif backend == "autoref":
+        import dd.autoref as mod2
+
+        bdd = mod2.BDD()
+    else:
+        raise BackendError(f"unknown BDD backend {backend!r}; choose cudd or autoref")
+    bdd.configure(reordering=reordering)
+    return bdd  # type: ignore[no-any-return]
