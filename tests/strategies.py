@@ -32,11 +32,19 @@ def formulas(
             parts.append(
                 st.integers(0, 3).flatmap(
                     lambda lo: st.builds(
-                        Bounded, st.sampled_from(["F", "G"]), st.just(lo), st.integers(lo, lo + 2), sub
+                        Bounded,
+                        st.sampled_from(["F", "G"]),
+                        st.just(lo),
+                        st.integers(lo, lo + 2),
+                        sub,
                     )
                 )
             )
-            parts.append(st.integers(0, 3).flatmap(lambda n: st.builds(Bounded, st.just("X"), st.just(n), st.just(n), sub)))
+            parts.append(
+                st.integers(0, 3).flatmap(
+                    lambda n: st.builds(Bounded, st.just("X"), st.just(n), st.just(n), sub)
+                )
+            )
         return st.one_of(*parts)
 
     return st.recursive(leaves, extend, max_leaves=max_leaves)
@@ -61,7 +69,11 @@ def safety_formulas(
             parts.append(
                 st.integers(0, 2).flatmap(
                     lambda lo: st.builds(
-                        Bounded, st.sampled_from(["F", "G"]), st.just(lo), st.integers(lo, lo + 2), sub
+                        Bounded,
+                        st.sampled_from(["F", "G"]),
+                        st.just(lo),
+                        st.integers(lo, lo + 2),
+                        sub,
                     )
                 )
             )
