@@ -1,0 +1,314 @@
+"""Classification of formulas: negation normal form, syntactic safety, GR(1) shapes.
+
+Semantics are Spot's LTL over infinite words, where ``X`` and ``X[!]``
+coincide. :func:`nnf` keeps ``X`` and ``X[!]`` as written when not negated,
+and turns a negated next of either kind into the weak ``X`` (``!X[!] a`` is
+``X !a``): that keeps ``!X[!] a`` a safety formula, as in Spot's classes,
+which are defined with negation swapping safety and guarantee. The bounded
+sugar is kept (``!F[a..b] f`` is ``G[a..b] !f``, ``!X[n] f`` is ``X[n] !f``).
+
+Syntactic safety is Spot's class: in negation normal form, no ``U``, ``F``,
+``M`` and no strong next ``X[!]`` (bounded ``F[a..b]`` is fine: it unfolds to
+``X`` and ``|``). Syntactic guarantee is the dual: no ``G``, ``R``, ``W``
+(bounded ``G[a..b]`` is fine).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, TypeAlias
+
+from mbds_formal.errors import NotSafetyError
+from mbds_formal.ltl.ast import AP, BinOp, Bounded, Cmp, Const, Formula, Not, UnOp, atoms
+from mbds_formal.ltl.printer import to_string
+
+__all__ = [
+    "nnf",
+    "is_syntactic_safety",
+    "is_syntactic_guarantee",
+    "check_safety",
+    "gr1_kind",
+    "GR1Kind",
+    "Classification",
+    "classify",
+    "conjuncts",
+    "temporal_depth",
+    "next_depth",
+    "is_state_formula",
+]
+
+GR1Kind: TypeAlias = Literal["init", "invariant", "transition", "justice"]
+
+_DUAL = {"&": "|", "|": "&", "U": "R", "R": "U", "W": "M", "M": "W"}
+
+
+def nnf(f: Formula) -> Formula:
+    """Negation normal form: ``!`` only on atoms; ``-> <-> xor`` expanded.
+
+    Each new node keeps the position of the node it comes from, so errors
+    about a sub-formula of the NNF point into the user's text.
+    """
+    return _nnf(f, False)
+
+
+def _nnf(f: Formula, neg: bool) -> Formula:
+    p = f.pos
+    if isinstance(f, Const):
+        return Const(f.value != neg, pos=p)
+    if isinstance(f, AP | Cmp):
+        return Not(f, pos=p) if neg else f
+    if isinstance(f, Not):
+        return _nnf(f.arg, not neg)
+    if isinstance(f, UnOp):
+        if f.op in ("X", "X[!]"):
+            return UnOp("X" if neg else f.op, _nnf(f.arg, neg), pos=p)
+        uop = f.op if not neg else ("G" if f.op == "F" else "F")
+        return UnOp(uop, _nnf(f.arg, neg), pos=p)  # type: ignore[arg-type]
+    if isinstance(f, Bounded):
+        bop = f.op if not neg or f.op == "X" else ("G" if f.op == "F" else "F")
+        return Bounded(bop, f.lo, f.hi, _nnf(f.arg, neg), pos=p)  # type: ignore[arg-type]
+    assert isinstance(f, BinOp), f
+    a, b, op = f.lhs, f.rhs, f.op
+    if op == "->":
+        # a -> b == !a | b ; !(a -> b) == a & !b
+        return BinOp("&" if neg else "|", _nnf(a, not neg), _nnf(b, neg), pos=p)
+    if op in ("<->", "xor"):
+        equiv = (op == "<->") != neg
+        if equiv:  # (a & b) | (!a & !b)
+            return BinOp(
+                "|",
+                BinOp("&", _nnf(a, False), _nnf(b, False), pos=p),
+                BinOp("&", _nnf(a, True), _nnf(b, True), pos=p),
+                pos=p,
+            )
+        return BinOp(  # (a & !b) | (!a & b)
+            "|",
+            BinOp("&", _nnf(a, False), _nnf(b, True), pos=p),
+            BinOp("&", _nnf(a, True), _nnf(b, False), pos=p),
+            pos=p,
+        )
+    return BinOp(_DUAL[op] if neg else op, _nnf(a, neg), _nnf(b, neg), pos=p)  # type: ignore[arg-type]
+
+
+def _first_bad(g: Formula, bad_unary: set[str], bad_binary: set[str]) -> Formula | None:
+    """The first offending node of an NNF formula, pre-order, left to right."""
+    stack = [g]
+    while stack:
+        h = stack.pop()
+        if isinstance(h, UnOp):
+            if h.op in bad_unary:
+                return h
+            stack.append(h.arg)
+        elif isinstance(h, BinOp):
+            if h.op in bad_binary:
+                return h
+            stack.append(h.rhs)
+            stack.append(h.lhs)
+        elif isinstance(h, Not | Bounded):
+            stack.append(h.arg)
+    return None
+
+
+def is_syntactic_safety(f: Formula) -> bool:
+    """Spot's syntactic safety: in NNF no ``U``, ``F``, ``M``, ``X[!]``."""
+    return _first_bad(nnf(f), {"F", "X[!]"}, {"U", "M"}) is None
+
+
+def is_syntactic_guarantee(f: Formula) -> bool:
+    """Spot's syntactic guarantee (co-safety): in NNF no ``G``, ``R``, ``W``."""
+    return _first_bad(nnf(f), {"G"}, {"R", "W"}) is None
+
+
+def check_safety(f: Formula, *, file: str | None = None) -> None:
+    """Raise :class:`NotSafetyError` unless ``f`` is syntactic safety.
+
+    The error names the first offending sub-formula of the NNF (printed), its
+    position in the source (the node it came from), and how to fix it.
+
+    Raises:
+        NotSafetyError: ``f`` is not syntactic safety.
+    """
+    g = nnf(f)
+    bad = _first_bad(g, {"F", "X[!]"}, {"U", "M"})
+    if bad is None:
+        return
+    text = to_string(bad)
+    under_g = _is_under(g, bad, "G")
+    if isinstance(bad, UnOp) and bad.op == "F":
+        arg = to_string(bad.arg, full_parens=True)
+        arg = arg if isinstance(bad.arg, AP | Const | Not | UnOp | Bounded) else f"({arg})"
+        where = "under G is a liveness obligation" if under_g else "is an eventuality"
+        hint = f"F {arg} {where}; bound it: F[0..k] {arg}"
+    elif isinstance(bad, UnOp):
+        hint = f"the strong next X[!] is not safety; use the weak next: X {to_string(bad.arg)}"
+    elif isinstance(bad, BinOp) and bad.op == "U":
+        hint = "a U b requires b to happen eventually; use the weak until a W b, or bound the wait"
+    else:
+        hint = "a M b requires a to happen eventually; use the weak release a R b"
+    negated = not _occurs(f, bad)
+    note = " (from a negation: the NNF of the formula contains it)" if negated else ""
+    pos = bad.pos
+    raise NotSafetyError(
+        f"not a safety formula: {text}{note}",
+        subformula=text,
+        file=(pos.file if pos and pos.file else file),
+        line=pos.line if pos else None,
+        column=pos.col if pos else None,
+        hint=hint,
+    )
+
+
+def _occurs(f: Formula, g: Formula) -> bool:
+    from mbds_formal.ltl.ast import subformulas
+
+    return any(h is g or h == g for h in subformulas(f))
+
+
+def _is_under(root: Formula, target: Formula, op: str) -> bool:
+    """Whether ``target`` (by identity) sits under a unary ``op`` in ``root``."""
+    stack: list[tuple[Formula, bool]] = [(root, False)]
+    while stack:
+        h, under = stack.pop()
+        if h is target:
+            return under
+        if isinstance(h, UnOp | Bounded):
+            stack.append((h.arg, under or (isinstance(h, UnOp) and h.op == op)))
+        elif isinstance(h, Not):
+            stack.append((h.arg, under))
+        elif isinstance(h, BinOp):
+            stack.append((h.lhs, under))
+            stack.append((h.rhs, under))
+    return False
+
+
+# ------------------------------------------------------------------ GR(1)
+
+
+def is_state_formula(f: Formula) -> bool:
+    """No temporal operator (only atoms, constants and boolean connectives)."""
+    if isinstance(f, Const | AP | Cmp):
+        return True
+    if isinstance(f, Not):
+        return is_state_formula(f.arg)
+    if isinstance(f, BinOp):
+        return f.op in ("&", "|", "->", "<->", "xor") and all(
+            is_state_formula(x) for x in (f.lhs, f.rhs)
+        )
+    return False
+
+
+def _one_step(f: Formula) -> bool:
+    """Boolean combination of state formulas and ``X`` of state formulas."""
+    if is_state_formula(f):
+        return True
+    if isinstance(f, UnOp) and f.op == "X":
+        return is_state_formula(f.arg)
+    if isinstance(f, Bounded) and f.op == "X" and f.lo <= 1:
+        return is_state_formula(f.arg)
+    if isinstance(f, Not):
+        return _one_step(f.arg)
+    if isinstance(f, BinOp) and f.op in ("&", "|", "->", "<->", "xor"):
+        return _one_step(f.lhs) and _one_step(f.rhs)
+    return False
+
+
+def gr1_kind(f: Formula) -> GR1Kind | None:
+    """The GR(1) shape of ``f``, or ``None``.
+
+    - ``init``: a state formula (no temporal operator);
+    - ``invariant``: ``G p`` with ``p`` a state formula;
+    - ``transition``: ``G φ`` where ``φ`` applies ``X`` (or ``X[1]``) only to
+      state formulas, with no other temporal operator;
+    - ``justice``: ``G F p`` with ``p`` a state formula.
+
+    Conjunctions are not split here: use :func:`conjuncts` first.
+    """
+    if is_state_formula(f):
+        return "init"
+    if isinstance(f, UnOp) and f.op == "G":
+        a = f.arg
+        if is_state_formula(a):
+            return "invariant"
+        if _one_step(a):
+            return "transition"
+        if isinstance(a, UnOp) and a.op == "F" and is_state_formula(a.arg):
+            return "justice"
+    return None
+
+
+def conjuncts(f: Formula) -> list[Formula]:
+    """The operands of the top-level ``&`` tree of ``f``, left to right."""
+    out: list[Formula] = []
+    stack = [f]
+    while stack:
+        g = stack.pop()
+        if isinstance(g, BinOp) and g.op == "&":
+            stack.append(g.rhs)
+            stack.append(g.lhs)
+        else:
+            out.append(g)
+    return out
+
+
+# ---------------------------------------------------------- classification
+
+
+def temporal_depth(f: Formula) -> int:
+    """Nesting depth of temporal operators (each ``X F G U W R M``, bounded form counts 1)."""
+    if isinstance(f, Const | AP | Cmp):
+        return 0
+    if isinstance(f, Not):
+        return temporal_depth(f.arg)
+    if isinstance(f, UnOp | Bounded):
+        return 1 + temporal_depth(f.arg)
+    d = max(temporal_depth(f.lhs), temporal_depth(f.rhs))
+    return d + 1 if f.op in ("U", "W", "R", "M") else d
+
+
+def next_depth(f: Formula) -> int:
+    """How far ahead ``f`` looks through next-steps.
+
+    ``X`` counts 1; ``X[n]``, ``F[a..b]`` and ``G[a..b]`` count their upper bound.
+    """
+    if isinstance(f, Const | AP | Cmp):
+        return 0
+    if isinstance(f, Not):
+        return next_depth(f.arg)
+    if isinstance(f, UnOp):
+        return next_depth(f.arg) + (1 if f.op in ("X", "X[!]") else 0)
+    if isinstance(f, Bounded):
+        return next_depth(f.arg) + f.hi
+    return max(next_depth(f.lhs), next_depth(f.rhs))
+
+
+@dataclass(frozen=True)
+class Classification:
+    """What a formula is.
+
+    Attributes:
+        safety: syntactic safety (Spot's class).
+        guarantee: syntactic guarantee (co-safety).
+        gr1: the GR(1) shape, or ``None``.
+        temporal_depth: nesting depth of temporal operators.
+        next_depth: look-ahead through next-steps (bounded forms count their bound).
+        n_atoms: number of distinct atoms.
+    """
+
+    safety: bool
+    guarantee: bool
+    gr1: GR1Kind | None
+    temporal_depth: int
+    next_depth: int
+    n_atoms: int
+
+
+def classify(f: Formula) -> Classification:
+    """Classify ``f``: safety, guarantee, GR(1) shape, depths."""
+    return Classification(
+        safety=is_syntactic_safety(f),
+        guarantee=is_syntactic_guarantee(f),
+        gr1=gr1_kind(f),
+        temporal_depth=temporal_depth(f),
+        next_depth=next_depth(f),
+        n_atoms=len(atoms(f)),
+    )

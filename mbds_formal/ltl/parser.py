@@ -1,0 +1,1173 @@
+"""Parser of LTL formulas in Spot's syntax, extended with atoms over finite-domain terms.
+
+A hand-written tokenizer and a precedence-climbing (Pratt) parser: exact
+positions for every node and every error, and no parser-generator dependency.
+
+Precedence and associativity are Spot's (``spot/parsetl/parsetl.yy``), from
+loosest to tightest::
+
+    ->  <->          right      (one level, as in Spot)
+    |                left
+    xor              left
+    &                left
+    U  R  W  M       right
+    F G X X[..] F[..] G[..] !   prefix, bind tighter than every binary operator
+
+so ``a U b U c`` is ``a U (b U c)``, ``a -> b <-> c`` is ``a -> (b <-> c)``,
+``F a U b`` is ``(F a) U b`` and ``!a U b`` is ``(!a) U b``. Our extension adds,
+tighter than all of these, the comparisons ``= == != < <= > >=`` (not
+associative) and integer ``+ -`` on terms (``*`` only between constants), so
+``!x = 3`` is ``!(x = 3)``.
+
+Identifiers follow Spot's lexer: where an operand is expected, a word starting
+with ``F``, ``G`` or ``X`` followed by a letter is that operator applied to the
+rest (``GFa`` is ``G F a``, ``Foo`` is ``F oo``; ``F1`` is a proposition);
+after an operand, a word starting with ``U R V W M`` (or ``F G X``) is that
+operator followed by the rest (``a Ub`` is ``a U b``), while ``aUb`` is one
+proposition. Differences from Spot (documented in ``docs/spec-language.md``):
+identifiers cannot start with ``.`` nor contain ``..`` (quote such names);
+``=``, ``+``, ``*`` are comparison and arithmetic, not Wring's ``=0``/``=1``,
+``|``, ``&``; SERE/PSL operators are refused.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from collections.abc import Callable, Collection, Iterator
+from dataclasses import dataclass, field
+
+from mbds_formal.errors import SpecError
+from mbds_formal.ltl.ast import (
+    AP,
+    Arith,
+    BinOp,
+    BoolDomain,
+    Bounded,
+    Cmp,
+    Const,
+    Domain,
+    EnumDomain,
+    EnumLit,
+    Formula,
+    Int,
+    IntRange,
+    Not,
+    Pos,
+    Term,
+    UnOp,
+    Var,
+)
+
+__all__ = ["parse_formula", "Token", "tokenize", "Scope", "Define", "FormulaParser", "IDENT_RE"]
+
+IDENT_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z0-9_]+)*")
+"""A plain identifier: letters, digits, ``_``, single inner dots."""
+
+# Longest first: the tokenizer tries these in order.
+_PUNCT = [
+    "<-->", "<->", "<=>", "-->", "->", "=>", "<>", "<=", ">=", "==", "!=", ":=",
+    "&&", "||", "/\\", "\\/", "[]", "..",
+    "<", ">", "=", "!", "~", "&", "|", "^", "(", ")", "[", "]", "{", "}", ",", ":",
+    "+", "-", "*",
+]  # fmt: skip
+_CANON = {
+    "&&": "&", "/\\": "&", "||": "|", "\\/": "|", "^": "xor", "~": "!",
+    "=>": "->", "-->": "->", "<=>": "<->", "<-->": "<->", "==": "=",
+    "[]": "G", "<>": "F", "V": "R",
+}  # fmt: skip
+_SPOT_ONLY = {
+    ";": "SERE concatenation ';'",
+    "@": "'@'",
+    "$": "'$'",
+    "%": "'%'",
+    "?": "'?'",
+    "'": "a single quote (quote names with double quotes)",
+    "`": "a backquote",
+}
+_WORD_RE = IDENT_RE
+_NUM_RE = re.compile(r"[0-9]+")
+_SPACE_RE = re.compile(r"[ \t\r\f\v]+")
+
+
+@dataclass(frozen=True, slots=True)
+class Token:
+    """A token: ``kind`` is ``ident``, ``string``, ``num``, ``op`` or ``eof``.
+
+    ``value`` is the canonical operator for ``op`` tokens (``&&`` gives ``&``),
+    the name for ``ident``/``string``, the integer for ``num``.
+    """
+
+    kind: str
+    value: object
+    text: str
+    line: int
+    col: int
+
+    def show(self) -> str:
+        return "end of input" if self.kind == "eof" else repr(self.text)
+
+
+class _Source:
+    """Maps absolute (line, col) positions back to source text for error messages."""
+
+    def __init__(
+        self, file: str, lines: list[str], line_offset: int = 0, col_offset: int = 0
+    ) -> None:
+        self.file = file
+        self.lines = lines
+        self.line_offset = line_offset
+        self.col_offset = col_offset
+
+    def text(self, line: int) -> str | None:
+        k = line - self.line_offset - 1
+        if 0 <= k < len(self.lines):
+            s = self.lines[k]
+            return " " * self.col_offset + s if k == 0 and self.col_offset else s
+        return None
+
+    def error(self, message: str, line: int, col: int, hint: str | None = None) -> SpecError:
+        return SpecError(
+            message, file=self.file, line=line, column=col, source=self.text(line), hint=hint
+        )
+
+
+def tokenize(
+    text: str,
+    *,
+    src: _Source,
+    line_offset: int = 0,
+    col_offset: int = 0,
+    spot_words: bool = True,
+    comments: bool = False,
+    names: Collection[str] = frozenset(),
+) -> list[Token]:
+    """Split ``text`` into tokens with absolute 1-based positions.
+
+    Args:
+        spot_words: apply Spot's operator-letter splitting of words (``GFa``);
+            off for declarations, where every word is a name.
+        comments: ``#`` starts a comment to the end of the line (spec files).
+        names: declared names, always read as one word (``GREEN`` is not ``G REEN``).
+    """
+    toks: list[Token] = []
+    i, n = 0, len(text)
+    line, line_start = 1, 0
+    expect_operand = True
+    brackets: list[str] = []  # 'bound' (after X/F/G) or 'index'
+
+    def pos_of(k: int) -> tuple[int, int]:
+        col = k - line_start + 1
+        if line == 1:
+            col += col_offset
+        return line + line_offset, col
+
+    def add(kind: str, value: object, txt: str, k: int) -> None:
+        ln, col = pos_of(k)
+        toks.append(Token(kind, value, txt, ln, col))
+
+    while i < n:
+        c = text[i]
+        if c == "\n":
+            i += 1
+            line += 1
+            line_start = i
+            continue
+        m = _SPACE_RE.match(text, i)
+        if m:
+            i = m.end()
+            continue
+        if comments and c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        if text.startswith("/*", i):
+            j = text.find("*/", i + 2)
+            if j < 0:
+                ln, col = pos_of(i)
+                raise src.error("unclosed comment: '/*' is never closed by '*/'", ln, col)
+            for k in range(i, j):
+                if text[k] == "\n":
+                    line += 1
+                    line_start = k + 1
+            i = j + 2
+            continue
+        if c == '"':
+            j, buf = i + 1, []
+            while j < n and text[j] != '"':
+                if text[j] == "\\" and j + 1 < n:
+                    j += 1
+                if text[j] == "\n":
+                    break
+                buf.append(text[j])
+                j += 1
+            if j >= n or text[j] != '"':
+                ln, col = pos_of(i)
+                raise src.error(
+                    "unclosed string: the double quote opened here is never closed",
+                    ln,
+                    col,
+                    hint='close it on the same line: "name"',
+                )
+            add("string", "".join(buf), text[i : j + 1], i)
+            i = j + 1
+            expect_operand = False
+            continue
+        m = _NUM_RE.match(text, i)
+        if m:
+            add("num", int(m.group()), m.group(), i)
+            i = m.end()
+            expect_operand = False
+            continue
+        m = _WORD_RE.match(text, i)
+        if m:
+            word, start = m.group(), i
+            i = m.end()
+            if not spot_words or word in names:
+                add("ident", word, word, start)
+                expect_operand = False
+                continue
+            while word:
+                low = word.lower()
+                if low in ("true", "false"):
+                    add("op", low, word, start)
+                    expect_operand = False
+                    break
+                if word == "xor":
+                    add("op", "xor", word, start)
+                    expect_operand = True
+                    break
+                head = word[0]
+                if expect_operand:
+                    split = head in "FGX" and (len(word) == 1 or not word[1].isdigit())
+                    split = split or word in ("U", "R", "V", "W", "M")
+                else:
+                    split = head in "FGXMRUVW"
+                if split:
+                    add("op", _CANON.get(head, head), head, start)
+                    word, start = word[1:], start + 1
+                    expect_operand = True
+                    continue
+                add("ident", word, word, start)
+                expect_operand = False
+                break
+            continue
+        for p in _PUNCT:
+            if text.startswith(p, i):
+                break
+        else:
+            ln, col = pos_of(i)
+            if c == "#":
+                raise src.error(
+                    "unknown character '#': comments start with '#' only in spec files",
+                    ln,
+                    col,
+                    hint="SVA delays '##n' are not supported; use X[n]",
+                )
+            what = _SPOT_ONLY.get(c, repr(c))
+            raise src.error(f"unknown character {what}", ln, col, hint=_char_hint(c))
+        val = _CANON.get(p, p)
+        if p == "[":
+            prev = toks[-1] if toks else None
+            bound = prev is not None and prev.kind == "op" and prev.text in ("X", "F", "G")
+            brackets.append("bound" if bound else "index")
+            expect_operand = True
+        elif p == "]":
+            kind = brackets.pop() if brackets else "index"
+            expect_operand = kind == "bound"
+        elif p in (")", "}"):
+            expect_operand = False
+        else:
+            expect_operand = True
+        add("op", val, p, i)
+        i += len(p)
+    ln, col = pos_of(n)
+    toks.append(Token("eof", None, "", ln, col))
+    return toks
+
+
+def _char_hint(c: str) -> str | None:
+    if c == ".":
+        return 'a name cannot start with "."; quote it: ".name"'
+    if c == ";":
+        return "SERE operators are not supported"
+    return "quote unusual proposition names with double quotes"
+
+
+# -------------------------------------------------------------------- scope
+
+
+@dataclass
+class Define:
+    """A named definition of a spec file: ``define name(params) := body``."""
+
+    name: str
+    params: tuple[str, ...]
+    tokens: list[Token]
+    pos: Pos
+    value: object = None  # parsed body of a parameterless definition
+
+
+@dataclass
+class Scope:
+    """What names mean while parsing. ``variables is None`` means a bare formula.
+
+    In a bare formula every identifier is an atomic proposition (formula
+    position) or a variable (term position). In a spec, names resolve to
+    parameters and index variables (integers), definitions, declared
+    variables (boolean ones become :class:`AP`), and enum values.
+    """
+
+    ints: dict[str, int] = field(default_factory=dict)
+    lists: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    variables: dict[str, Domain] | None = None
+    arrays: dict[str, int] = field(default_factory=dict)
+    enum_values: dict[str, EnumDomain] = field(default_factory=dict)
+    defines: dict[str, Define] = field(default_factory=dict)
+    subst: dict[str, object] = field(default_factory=dict)
+    locals: dict[str, int] = field(default_factory=dict)
+    expanding: tuple[str, ...] = ()
+
+    @property
+    def is_spec(self) -> bool:
+        return self.variables is not None
+
+    def child(self, **kw: object) -> Scope:
+        s = Scope(
+            ints=dict(self.ints),
+            lists=self.lists,
+            variables=self.variables,
+            arrays=self.arrays,
+            enum_values=self.enum_values,
+            defines=self.defines,
+            subst=dict(self.subst),
+            locals=dict(self.locals),
+            expanding=self.expanding,
+        )
+        for k, v in kw.items():
+            setattr(s, k, v)
+        return s
+
+    def known_names(self) -> list[str]:
+        names = (
+            list(self.ints)
+            + list(self.locals)
+            + list(self.lists)
+            + list(self.defines)
+            + list(self.arrays)
+        )
+        names += list(self.variables or ()) + list(self.enum_values)
+        return names
+
+
+# ----------------------------------------------------------- internal values
+
+
+@dataclass(frozen=True, slots=True)
+class _Name:
+    """An identifier of a bare formula, before its position decides AP or Var."""
+
+    name: str
+    pos: Pos
+
+
+@dataclass(frozen=True, slots=True)
+class _Lit:
+    """An integer literal: ``0``/``1`` are also ``false``/``true`` in formula position."""
+
+    value: int
+    pos: Pos
+
+
+# binding powers
+_BIN = {  # op -> (power, right associative)
+    "->": (10, True),
+    "<->": (10, True),
+    "|": (20, False),
+    "xor": (30, False),
+    "&": (40, False),
+    "U": (50, True),
+    "R": (50, True),
+    "W": (50, True),
+    "M": (50, True),
+}
+_PREFIX_BP = 60  # operand of ! X F G and bounded forms
+_CMP_BP = 90
+_ADD_BP = 100
+_MUL_BP = 110
+_NEG_BP = 120
+_CMPS = {"=", "!=", "<", "<=", ">", ">="}
+_WORD_HINTS = {
+    "until": "U", "and": "&", "or": "|", "implies": "->", "not": "!", "next": "X",
+    "always": "G", "globally": "G", "eventually": "F", "finally": "F", "release": "R",
+    "iff": "<->",
+}  # fmt: skip
+
+
+class FormulaParser:
+    """Precedence-climbing parser over a token list (one formula, or a spec's pieces)."""
+
+    def __init__(self, tokens: list[Token], scope: Scope, src: _Source) -> None:
+        self.toks = tokens
+        self.i = 0
+        self.scope = scope
+        self.src = src
+
+    # ------------------------------------------------------------ helpers
+    def peek(self, k: int = 0) -> Token:
+        return self.toks[min(self.i + k, len(self.toks) - 1)]
+
+    def next(self) -> Token:
+        t = self.toks[self.i]
+        if t.kind != "eof":
+            self.i += 1
+        return t
+
+    def at(self, *ops: str) -> bool:
+        t = self.peek()
+        return t.kind == "op" and t.value in ops
+
+    def pos(self, t: Token) -> Pos:
+        return Pos(t.line, t.col, self.src.file)
+
+    def err(self, message: str, where: Token | Pos | None, hint: str | None = None) -> SpecError:
+        if where is None:
+            where = self.peek()
+        if isinstance(where, Token):
+            return self.src.error(message, where.line, where.col, hint)
+        return self.src.error(message, where.line, where.col, hint)
+
+    def expect(self, op: str, context: str) -> Token:
+        t = self.peek()
+        if t.kind == "op" and t.value == op:
+            return self.next()
+        raise self.err(f"expected '{op}' {context}, found {t.show()}", t)
+
+    def expect_ident(self, context: str) -> Token:
+        t = self.peek()
+        if t.kind != "ident":
+            raise self.err(f"expected a name {context}, found {t.show()}", t)
+        return self.next()
+
+    # ------------------------------------------------------- entry points
+    def parse_formula_to_end(self) -> Formula:
+        """Parse one formula that must span all tokens."""
+        v = self.expr(0)
+        self.expect_end()
+        return self.as_formula(v)
+
+    def expect_end(self) -> None:
+        t = self.peek()
+        if t.kind == "eof":
+            return
+        if t.kind == "op" and t.value == ")":
+            raise self.err(
+                f"unbalanced parenthesis: ')' at {t.line}:{t.col} has no matching '('", t
+            )
+        raise self.unexpected_after_operand(t)
+
+    def unexpected_after_operand(self, t: Token) -> SpecError:
+        if t.kind == "ident" and str(t.value).lower() in _WORD_HINTS:
+            op = _WORD_HINTS[str(t.value).lower()]
+            return self.err(f"unknown operator '{t.value}'", t, hint=f"Spot writes it '{op}'")
+        if t.kind == "op" and t.text == "<>":
+            return self.err(
+                "unexpected '<>' (Spot's 'eventually') between two operands", t,
+                hint="for not-equal write !=",
+            )  # fmt: skip
+        if t.kind == "op" and t.value == "(":
+            return self.err(
+                "unexpected '(' after a complete operand", t,
+                hint="only definitions declared with 'define name(params)' can be called",
+            )  # fmt: skip
+        return self.err(
+            f"unexpected {t.show()} after a complete formula or term",
+            t,
+            hint="expected a binary operator: & | -> <-> xor U W R M, or a comparison",
+        )
+
+    # ------------------------------------------------------------ pratt loop
+    def expr(self, min_bp: int) -> object:
+        left = self.nud()
+        while True:
+            t = self.peek()
+            if t.kind != "op":
+                return left
+            op = t.value
+            if op in _BIN:
+                bp, right = _BIN[op]
+                if bp < min_bp:
+                    return left
+                self.next()
+                rhs = self.operand(bp if right else bp + 1, t)
+                left = BinOp(op, self.as_formula(left), self.as_formula(rhs), pos=self.pos(t))  # type: ignore[arg-type]
+            elif op in _CMPS:
+                if _CMP_BP < min_bp:
+                    return left
+                self.next()
+                rhs = self.operand(_CMP_BP + 1, t)
+                left = self.make_cmp(op, left, rhs, t)
+                n = self.peek()
+                if n.kind == "op" and n.value in _CMPS:
+                    raise self.err(
+                        f"comparisons do not chain: unexpected '{n.text}'",
+                        n,
+                        hint="write x < y & y < z",
+                    )
+            elif op in ("+", "-"):
+                if _ADD_BP < min_bp:
+                    return left
+                self.next()
+                rhs = self.operand(_ADD_BP + 1, t)
+                left = self.make_arith(op, left, rhs, t)
+            elif op == "*":
+                if _MUL_BP < min_bp:
+                    return left
+                self.next()
+                rhs = self.operand(_MUL_BP + 1, t)
+                a, b = self.const_int(left, "'*'"), self.const_int(rhs, "'*'")
+                left = self.int_value(a * b, self.pos(t))
+            else:
+                return left
+
+    def operand(self, min_bp: int, op: Token) -> object:
+        t = self.peek()
+        if t.kind == "eof" or (t.kind == "op" and t.value == ")"):
+            raise self.err(
+                f"missing right operand for '{op.text}' at {op.line}:{op.col}",
+                op,
+                hint=f"write a formula after '{op.text}'",
+            )
+        return self.expr(min_bp)
+
+    def nud(self) -> object:
+        t = self.peek()
+        if t.kind == "num":
+            self.next()
+            return _Lit(t.value, self.pos(t))  # type: ignore[arg-type]
+        if t.kind == "string":
+            self.next()
+            return self.resolve(t.value, t)  # type: ignore[arg-type]
+        if t.kind == "ident":
+            return self.ident()
+        if t.kind == "eof":
+            prev = self.toks[self.i - 1] if self.i > 0 else None
+            if prev is None:
+                raise self.err("empty formula", t, hint="write a formula such as G(a -> X b)")
+            raise self.err(
+                f"missing operand after '{prev.text}' at {prev.line}:{prev.col}",
+                prev,
+            )
+        op = t.value
+        if op == "(":
+            self.next()
+            if self.at(")"):
+                raise self.err("empty parentheses '()'", t)
+            v = self.expr(0)
+            c = self.peek()
+            if c.kind == "op" and c.value == ")":
+                self.next()
+                return v
+            if c.kind == "eof":
+                raise self.err(
+                    f"unbalanced parenthesis: '(' opened at {t.line}:{t.col} is never closed",
+                    t,
+                    hint="add the missing ')'",
+                )
+            if c.kind == "op" and c.value in ("]", "}"):
+                raise self.err(
+                    f"mismatched '{c.text}': '(' opened at {t.line}:{t.col} is still open", c
+                )
+            raise self.unexpected_after_operand(c)
+        if op in ("true", "false"):
+            self.next()
+            return Const(op == "true", pos=self.pos(t))
+        if op == "!":
+            self.next()
+            return Not(self.as_formula(self.operand(_PREFIX_BP, t)), pos=self.pos(t))
+        if op in ("X", "F", "G"):
+            self.next()
+            if self.at("[") and t.text in ("X", "F", "G"):
+                return self.bounded(t)
+            return UnOp(op, self.as_formula(self.operand(_PREFIX_BP, t)), pos=self.pos(t))
+        if op == "-":
+            self.next()
+            v = self.operand(_NEG_BP, t)
+            if isinstance(v, _Lit):
+                return _Lit(-v.value, self.pos(t))
+            return self.make_arith("-", _Lit(0, self.pos(t)), v, t)
+        if op in _BIN or op in _CMPS or op in ("+", "*"):
+            raise self.err(
+                f"missing left operand for '{t.text}'",
+                t,
+                hint=f"write a formula before '{t.text}'",
+            )
+        if op == ")":
+            raise self.err(
+                f"unbalanced parenthesis: ')' at {t.line}:{t.col} has no matching '('", t
+            )
+        if op == "{":
+            raise self.err("SERE braces '{...}' are not supported", t, hint="write plain LTL")
+        raise self.err(f"unexpected {t.show()}: expected a formula or a term", t)
+
+    # ---------------------------------------------------------- sub-parsers
+    def bounded(self, t: Token) -> Formula:
+        """``X[n] f``, ``X[!] f``, ``F[a..b] f``, ``G[a..b] f`` (also Spot's ``[a:b]``)."""
+        lb = self.next()  # '['
+        if t.value == "X" and self.at("!"):
+            self.next()
+            self.expect("]", "to close X[!")
+            return UnOp("X[!]", self.as_formula(self.operand(_PREFIX_BP, t)), pos=self.pos(t))
+        if self.at("]"):
+            raise self.err(f"empty bound {t.text}[]", lb, hint=f"write {t.text}[n] or a range")
+        lo = self.bound_value()
+        if t.value == "X":
+            if self.at("!"):
+                raise self.err("strong X[n!] is not supported", self.peek(), hint="write X[n]")
+            if self.at("..", ":", ","):
+                raise self.err("X[n] takes one number, not a range", self.peek())
+            self.bracket_close(lb, t)
+            return Bounded(
+                "X", lo, lo, self.as_formula(self.operand(_PREFIX_BP, t)), pos=self.pos(t)
+            )
+        if not self.at("..", ":", ","):
+            raise self.err(
+                f"{t.text}[a..b] expects two bounds", self.peek(), hint=f"write {t.text}[0..{lo}]"
+            )
+        self.next()
+        if self.at("]"):
+            raise self.err(
+                f"unbounded {t.text}[{lo}..] is not supported",
+                self.peek(),
+                hint=f"write X[{lo}] {t.text} f" if lo else f"write {t.text} f",
+            )
+        hi_tok = self.peek()
+        hi = self.bound_value()
+        if hi < lo:
+            raise self.err(
+                f"reversed range {t.text}[{lo}..{hi}]", hi_tok, hint=f"write {t.text}[{hi}..{lo}]"
+            )
+        self.bracket_close(lb, t)
+        return Bounded(
+            t.value,  # type: ignore[arg-type]
+            lo,
+            hi,
+            self.as_formula(self.operand(_PREFIX_BP, t)),
+            pos=self.pos(t),
+        )
+
+    def bracket_close(self, lb: Token, t: Token) -> None:
+        c = self.peek()
+        if c.kind == "op" and c.value == "]":
+            self.next()
+            return
+        if c.kind == "eof":
+            raise self.err(
+                f"unbalanced bracket: '[' opened at {lb.line}:{lb.col} is never closed", lb
+            )
+        raise self.err(
+            f"expected ']' to close {t.text}[ at {lb.line}:{lb.col}, found {c.show()}", c
+        )
+
+    def bound_value(self) -> int:
+        t = self.peek()
+        v = self.const_int(self.expr(_ADD_BP), "a bound")
+        if v < 0:
+            raise self.err(f"negative bound {v}", t)
+        return v
+
+    def ident(self) -> object:
+        t = self.next()
+        name: str = t.value  # type: ignore[assignment]
+        if name in ("forall", "exists") and self.peek().kind == "ident":
+            return self.quantifier(t)
+        if self.at("(") and name in self.scope.defines:
+            return self.call(t)
+        if self.at("["):
+            lb = self.next()
+            it = self.peek()
+            if it.kind == "op" and it.value == "]":
+                raise self.err(f"missing index in {name}[]", it)
+            k = self.const_int(self.expr(_ADD_BP), "an index")
+            self.bracket_close(lb, t)
+            if name in self.scope.lists:
+                vals = self.scope.lists[name]
+                if not 0 <= k < len(vals):
+                    raise self.err(f"index {k} out of range for {name} (length {len(vals)})", it)
+                return self.int_value(vals[k], self.pos(t))
+            if self.scope.is_spec and name not in self.scope.arrays:
+                raise self.err(
+                    f"'{name}' is not an array",
+                    t,
+                    hint=f"declare it as one: output {name}[N] : bool"
+                    if name not in self.scope.known_names()
+                    else None,
+                )
+            if self.scope.is_spec and not 0 <= k < self.scope.arrays[name]:
+                raise self.err(
+                    f"index {k} out of range for array {name}[{self.scope.arrays[name]}]", it
+                )
+            return self.resolve(f"{name}{k}", t)
+        return self.resolve(name, t)
+
+    def call(self, t: Token) -> object:
+        d = self.scope.defines[t.value]  # type: ignore[index]
+        lp = self.next()
+        args: list[object] = []
+        if not self.at(")"):
+            while True:
+                args.append(self.expr(0))
+                if self.at(","):
+                    self.next()
+                    continue
+                break
+        c = self.peek()
+        if not (c.kind == "op" and c.value == ")"):
+            if c.kind == "eof":
+                raise self.err(
+                    f"unbalanced parenthesis: '(' opened at {lp.line}:{lp.col} is never closed", lp
+                )
+            raise self.err(f"expected ',' or ')' in the call of {d.name}, found {c.show()}", c)
+        self.next()
+        if len(args) != len(d.params):
+            raise self.err(
+                f"{d.name} takes {len(d.params)} argument(s), given {len(args)}",
+                t,
+                hint=f"defined at {d.pos.line}:{d.pos.col} as {d.name}({', '.join(d.params)})",
+            )
+        return self.expand(d, args, t)
+
+    def expand(self, d: Define, args: list[object], t: Token) -> object:
+        if d.name in self.scope.expanding:
+            raise self.err(f"definition {d.name} is recursive", t)
+        ints: dict[str, int] = {}
+        subst: dict[str, object] = {}
+        for p, a in zip(d.params, args, strict=True):
+            if isinstance(a, _Lit | Int):
+                ints[p] = a.value
+            else:
+                subst[p] = a
+        # lexical scoping: the body sees the globals and its own arguments only
+        base = self.scope.child(
+            locals=ints, subst=subst, expanding=self.scope.expanding + (d.name,)
+        )
+        sub = FormulaParser(d.tokens, base, self.src)
+        v = sub.expr(0)
+        sub.expect_end()
+        return v
+
+    def quantifier(self, t: Token) -> object:
+        """``forall i, j in lo..hi, i < j: body`` -> conjunction (``exists``: disjunction)."""
+        kind = t.value
+        items: list[tuple[str, object]] = []
+        while True:
+            names = [self.expect_ident(f"after '{kind}'")]
+            while self.at(","):
+                self.next()
+                names.append(self.expect_ident("in the index list"))
+            w = self.peek()
+            if not (w.kind == "ident" and w.value == "in"):
+                raise self.err(
+                    f"expected 'in' after the index names of '{kind}', found {w.show()}", w
+                )
+            self.next()
+            for nt in names:
+                if nt.value in self.scope.known_names():
+                    raise self.err(f"index variable '{nt.value}' shadows a declared name", nt)
+            items.append(("bind", ([n.value for n in names], self.i)))
+            self.skip_until(",", ":")
+            more = False
+            while self.at(","):
+                self.next()
+                if self.looks_like_binder():
+                    more = True
+                    break
+                items.append(("cond", self.i))
+                self.skip_until(",", ":")
+            if not more:
+                break
+        self.expect(":", f"after the index ranges of '{kind}'")
+        body_start = self.i
+        body_end = self.scan_body_end()
+        results: list[Formula] = []
+        for scope in self.bindings(items, 0, self.scope):
+            sub = FormulaParser(self.toks, scope, self.src)
+            sub.i = body_start
+            v = sub.as_formula(sub.expr(0))
+            if sub.i != body_end:
+                raise sub.unexpected_after_operand(sub.peek())
+            results.append(v)
+        self.i = body_end
+        p = self.pos(t)
+        if not results:
+            return Const(kind == "forall", pos=p)
+        out = results[0]
+        for r in results[1:]:
+            out = BinOp("&" if kind == "forall" else "|", out, r, pos=p)
+        return out
+
+    def looks_like_binder(self) -> bool:
+        k = 0
+        while True:
+            t = self.peek(k)
+            if t.kind != "ident":
+                return False
+            n = self.peek(k + 1)
+            if n.kind == "ident" and n.value == "in":
+                return True
+            if n.kind == "op" and n.value == ",":
+                k += 2
+                continue
+            return False
+
+    def skip_until(self, *stops: str) -> None:
+        depth = 0
+        while True:
+            t = self.peek()
+            if t.kind == "eof":
+                raise self.err("expected ':' before the body of the quantifier", t)
+            if t.kind == "op":
+                if t.value in ("(", "["):
+                    depth += 1
+                elif t.value in (")", "]"):
+                    depth -= 1
+                    if depth < 0:
+                        raise self.err("expected ':' before the body of the quantifier", t)
+                elif depth == 0 and t.value in stops:
+                    return
+            self.next()
+
+    def scan_body_end(self) -> int:
+        depth, j = 0, self.i
+        while True:
+            t = self.toks[j]
+            if t.kind == "eof":
+                return j
+            if t.kind == "op":
+                if t.value in ("(", "["):
+                    depth += 1
+                elif t.value in (")", "]"):
+                    if depth == 0:
+                        return j
+                    depth -= 1
+            j += 1
+
+    def bindings(self, items: list[tuple[str, object]], k: int, scope: Scope) -> Iterator[Scope]:
+        if k == len(items):
+            yield scope
+            return
+        kind, data = items[k]
+        if kind == "cond":
+            sub = FormulaParser(self.toks, scope, self.src)
+            sub.i = data  # type: ignore[assignment]
+            start = sub.peek()
+            v = sub.as_formula(sub.expr(0))
+            if not isinstance(v, Const):
+                raise self.err("a quantifier condition must compare indices and parameters", start)
+            if v.value:
+                yield from self.bindings(items, k + 1, scope)
+            return
+        names: list[str]
+        at: int
+        names, at = data  # type: ignore[misc]
+        sub = FormulaParser(self.toks, scope, self.src)
+        sub.i = at
+        values = sub.range_values()
+        if not (sub.at(",", ":")):
+            raise sub.err(f"unexpected {sub.peek().show()} after the range", sub.peek())
+
+        def rec(j: int, sc: Scope) -> Iterator[Scope]:
+            if j == len(names):
+                yield from self.bindings(items, k + 1, sc)
+                return
+            for v in values:
+                child = sc.child()
+                child.locals[names[j]] = v
+                yield from rec(j + 1, child)
+
+        yield from rec(0, scope)
+
+    def range_values(self) -> list[int]:
+        """``lo..hi`` (inclusive) or the name of a list parameter, or ``[a, b, c]``."""
+        t = self.peek()
+        if t.kind == "ident" and t.value in self.scope.lists and self.peek(1).value != "[":
+            self.next()
+            return list(self.scope.lists[t.value])  # type: ignore[index]
+        lo = self.const_int(self.expr(_ADD_BP), "a range bound")
+        if not self.at(".."):
+            raise self.err(f"expected '..' in the range, found {self.peek().show()}", self.peek())
+        self.next()
+        hi = self.const_int(self.expr(_ADD_BP), "a range bound")
+        return list(range(lo, hi + 1))
+
+    # --------------------------------------------------------- conversion
+    def resolve(self, name: str, t: Token) -> object:
+        s = self.scope
+        p = self.pos(t)
+        if name in s.subst:
+            return s.subst[name]
+        if name in s.locals:
+            return Int(s.locals[name], pos=p)
+        if name in s.ints:
+            return Int(s.ints[name], pos=p)
+        if not s.is_spec:
+            return _Name(name, p)
+        if name in s.defines:
+            d = s.defines[name]
+            if d.params:
+                raise self.err(
+                    f"{name} takes {len(d.params)} argument(s): "
+                    f"call it as {name}({', '.join(d.params)})",
+                    t,
+                )
+            return self.expand(d, [], t)
+        assert s.variables is not None
+        if name in s.variables:
+            dom = s.variables[name]
+            return AP(name, pos=p) if isinstance(dom, BoolDomain) else Var(name, pos=p)
+        if name in s.enum_values:
+            return EnumLit(name, pos=p)
+        if name in s.arrays:
+            raise self.err(
+                f"'{name}' is an array of {s.arrays[name]}; index it", t,
+                hint=f"write {name}[0] (or {name}0)",
+            )  # fmt: skip
+        if name in s.lists:
+            raise self.err(f"'{name}' is a list parameter; index it ({name}[0]) or loop over it", t)
+        close = difflib.get_close_matches(name, s.known_names(), n=1)
+        hint = (
+            f"did you mean '{close[0]}'?" if close else f"declare it, e.g. 'output {name} : bool'"
+        )
+        raise self.err(f"unknown variable '{name}'", t, hint=hint)
+
+    def as_formula(self, v: object) -> Formula:
+        if isinstance(v, _Name):
+            return AP(v.name, pos=v.pos)
+        if isinstance(v, _Lit):
+            if v.value in (0, 1):
+                return Const(bool(v.value), pos=v.pos)
+            raise self.err(
+                f"integer {v.value} is not a formula", v.pos, hint=f"compare it: x = {v.value}"
+            )
+        if isinstance(v, Var):
+            dom = self.scope.variables.get(v.name) if self.scope.variables else None
+            raise self.err(
+                f"'{v.name}' is a variable of domain {_show_domain(dom)}, not a formula",
+                v.pos,
+                hint=f"compare it, e.g. {v.name} = {_example_value(dom)}",
+            )
+        if isinstance(v, Int):
+            raise self.err(f"integer {v.value} is not a formula", v.pos)
+        if isinstance(v, EnumLit):
+            raise self.err(
+                f"enum value '{v.name}' is not a formula", v.pos, hint=f"compare it: c = {v.name}"
+            )
+        if isinstance(v, Arith):
+            raise self.err(
+                "an arithmetic term is not a formula", v.pos, hint="compare it: x + 1 <= y"
+            )
+        return v  # type: ignore[return-value]
+
+    def as_term(self, v: object) -> Term:
+        if isinstance(v, _Name):
+            return Var(v.name, pos=v.pos)
+        if isinstance(v, _Lit):
+            return Int(v.value, pos=v.pos)
+        if isinstance(v, Var | Int | EnumLit | Arith):
+            return v
+        if isinstance(v, AP) and self.scope.is_spec:
+            raise self.err(
+                f"'{v.name}' is a boolean variable: it cannot be compared or used in arithmetic",
+                v.pos,
+                hint=f"use {v.name} or !{v.name} (and <-> between booleans)",
+            )
+        if isinstance(v, Const):
+            raise self.err("true/false cannot be compared or used in arithmetic", v.pos)
+        p = getattr(v, "pos", None)
+        raise self.err("expected a term (a variable or an integer), found a formula", p)
+
+    def const_int(self, v: object, what: str) -> int:
+        if isinstance(v, _Lit | Int):
+            return v.value
+        if isinstance(v, Arith):
+            a, b = self.const_int(v.lhs, what), self.const_int(v.rhs, what)
+            return a + b if v.op == "+" else a - b
+        p = getattr(v, "pos", None)
+        if isinstance(v, _Name):
+            raise self.err(
+                f"unknown parameter '{v.name}' in {what}", p, hint="declare it: param N = 4"
+            )
+        if isinstance(v, Var | AP):
+            raise self.err(f"'{v.name}' is a variable; {what} must be a constant", p)
+        raise self.err(f"{what} must be an integer constant", p)
+
+    def int_value(self, value: int, p: Pos) -> object:
+        return Int(value, pos=p) if self.scope.is_spec else _Lit(value, p)
+
+    def foldable(self, lhs: object, rhs: object) -> bool:
+        """Constant operands fold, except two literals of a bare formula (kept for printing)."""
+        if not (isinstance(lhs, Int | _Lit) and isinstance(rhs, Int | _Lit)):
+            return False
+        return self.scope.is_spec or not (isinstance(lhs, _Lit) and isinstance(rhs, _Lit))
+
+    def make_arith(self, op: str, lhs: object, rhs: object, t: Token) -> object:
+        fold = self.foldable(lhs, rhs)
+        a, b = self.as_term(lhs), self.as_term(rhs)
+        if fold:
+            return Int(a.value + b.value if op == "+" else a.value - b.value, pos=a.pos)  # type: ignore[union-attr]
+        if self.scope.is_spec:
+            for side in (a, b):
+                if isinstance(side, EnumLit) or (
+                    isinstance(side, Var) and isinstance(self.domain(side), EnumDomain)
+                ):
+                    raise self.err(
+                        f"arithmetic on enum '{side.name}': enums have no arithmetic",
+                        side.pos,
+                    )
+        return Arith(op, a, b, pos=a.pos)  # type: ignore[arg-type]
+
+    def domain(self, v: Var) -> Domain | None:
+        return self.scope.variables.get(v.name) if self.scope.variables else None
+
+    def make_cmp(self, op: str, lhs: object, rhs: object, t: Token) -> Formula:
+        fold = self.foldable(lhs, rhs)
+        a, b = self.as_term(lhs), self.as_term(rhs)
+        if fold:
+            return Const(_cmp(op, a.value, b.value), pos=a.pos)  # type: ignore[union-attr]
+        if self.scope.is_spec:
+            return self.check_cmp(op, a, b, t)
+        return Cmp(op, a, b, pos=a.pos)  # type: ignore[arg-type]
+
+    def check_cmp(self, op: str, a: Term, b: Term, t: Token) -> Formula:
+        ta, tb = self.term_type(a), self.term_type(b)
+        p = a.pos
+        if ta[0] == "enum" or tb[0] == "enum":
+            if ta[0] == "int" or tb[0] == "int":
+                e, i = (a, b) if ta[0] == "enum" else (b, a)
+                raise self.err(
+                    f"type mismatch: {_show_term(e)} is an enum but {_show_term(i)} is an integer",
+                    i.pos,
+                )
+            if op not in ("=", "!="):
+                raise self.err(
+                    f"enum values are unordered: '{t.text}' is not defined", t, hint="use = or !="
+                )
+            if isinstance(a, EnumLit) and isinstance(b, EnumLit):
+                return Const((a.name == b.name) == (op == "="), pos=p)
+            for x, y in ((a, b), (b, a)):
+                if isinstance(x, Var) and isinstance(y, EnumLit):
+                    dom = self.domain(x)
+                    assert isinstance(dom, EnumDomain)
+                    if y.name not in dom.values:
+                        raise self.err(
+                            f"'{y.name}' is not a value of {x.name} : {_show_domain(dom)}", y.pos
+                        )
+            if isinstance(a, Var) and isinstance(b, Var) and self.domain(a) != self.domain(b):
+                raise self.err(
+                    f"type mismatch: {a.name} : {_show_domain(self.domain(a))} and "
+                    f"{b.name} : {_show_domain(self.domain(b))} have different enum domains",
+                    b.pos,
+                )
+            return Cmp(op, a, b, pos=p)  # type: ignore[arg-type]
+        # both integer
+        if isinstance(a, Int) and isinstance(b, Int):
+            return Const(_cmp(op, a.value, b.value), pos=p)
+        if op in ("=", "!="):
+            for x, y in ((a, b), (b, a)):
+                if isinstance(y, Int) and not isinstance(x, Int):
+                    lo, hi = self.term_type(x)[1:]  # type: ignore[misc]
+                    if not lo <= y.value <= hi:
+                        what = (
+                            f"the domain of {x.name} ({lo}..{hi})"
+                            if isinstance(x, Var)
+                            else f"the range {lo}..{hi} of {_show_term(x)}"
+                        )
+                        raise self.err(f"value {y.value} is out of {what}", y.pos)
+        return Cmp(op, a, b, pos=p)  # type: ignore[arg-type]
+
+    def term_type(self, a: Term) -> tuple:
+        if isinstance(a, Int):
+            return ("int", a.value, a.value)
+        if isinstance(a, EnumLit):
+            return ("enum", None)
+        if isinstance(a, Var):
+            dom = self.domain(a)
+            if isinstance(dom, IntRange):
+                return ("int", dom.lo, dom.hi)
+            if isinstance(dom, EnumDomain):
+                return ("enum", dom)
+            raise self.err(f"'{a.name}' cannot be used as a term", a.pos)
+        ta, tb = self.term_type(a.lhs), self.term_type(a.rhs)
+        if a.op == "+":
+            return ("int", ta[1] + tb[1], ta[2] + tb[2])
+        return ("int", ta[1] - tb[2], ta[2] - tb[1])
+
+
+def _cmp(op: str, x: int, y: int) -> bool:
+    return {
+        "=": x == y, "!=": x != y, "<": x < y, "<=": x <= y, ">": x > y, ">=": x >= y,
+    }[op]  # fmt: skip
+
+
+def _show_domain(d: Domain | None) -> str:
+    if isinstance(d, IntRange):
+        return f"{d.lo}..{d.hi}"
+    if isinstance(d, EnumDomain):
+        return "{" + ", ".join(d.values) + "}"
+    if isinstance(d, BoolDomain):
+        return "bool"
+    return "int"
+
+
+def _example_value(d: Domain | None) -> str:
+    if isinstance(d, IntRange):
+        return str(d.lo)
+    if isinstance(d, EnumDomain) and d.values:
+        return d.values[0]
+    return "0"
+
+
+def _show_term(t: Term) -> str:
+    from mbds_formal.ltl.printer import term_to_string
+
+    return term_to_string(t)
+
+
+def parse_formula(
+    text: str, *, file: str = "<formula>", line_offset: int = 0, col_offset: int = 0
+) -> Formula:
+    """Parse one LTL formula in Spot's syntax (with comparison atoms).
+
+    Every identifier is an atomic proposition in formula position and a
+    variable (:class:`Var`) in term position (``x + 1 <= y``); no declarations
+    are needed. ``name[k]`` with a constant index reads as ``namek``.
+
+    Args:
+        text: the formula (may span lines).
+        file: the file name used in error positions.
+        line_offset: lines before the formula's first line in ``file``.
+        col_offset: columns before the formula on its first line.
+
+    Returns:
+        The formula AST; every node carries its :class:`Pos`.
+
+    Raises:
+        SpecError: on any syntax error, with file, line, column and source line.
+    """
+    src = _Source(file, text.splitlines() or [""], line_offset, col_offset)
+    toks = tokenize(text, src=src, line_offset=line_offset, col_offset=col_offset)
+    return FormulaParser(toks, Scope(), src).parse_formula_to_end()
+
+
+def parse_with(
+    tokens: list[Token],
+    scope: Scope,
+    src: _Source,
+    *,
+    check: Callable[[Formula], None] | None = None,
+) -> Formula:
+    """Parse a token list (from :func:`tokenize`) as one formula under ``scope``."""
+    f = FormulaParser(tokens, scope, src).parse_formula_to_end()
+    if check is not None:
+        check(f)
+    return f
