@@ -11,7 +11,6 @@ into one automaton, which is what a shield monitors.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import dataclass
 
@@ -99,6 +98,8 @@ def collect_jobs(args: argparse.Namespace) -> list[Job]:
 
 def run(args: argparse.Namespace) -> int:
     from mbds_formal.automata import to_dot, to_hoa, to_json, translate
+    from mbds_formal.ltl.ast import atoms
+    from mbds_formal.symbolic.care import care_set
 
     jobs = collect_jobs(args)
     fmt = args.fmt or "hoa"
@@ -106,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
     rows: list[tuple[str, str, int, int, float]] = []
     for job in jobs:
         t0 = time.perf_counter()
-        aut = translate(job.formula, backend=args.backend, domains=job.domains or None)
+        care = care_set(atoms(job.formula), job.domains) if job.domains else None
+        aut = translate(job.formula, backend=args.backend, care=care)
         dt = time.perf_counter() - t0
         rows.append((job.origin, job.name, aut.num_states, aut.num_edges, dt))
         if args.stats:
@@ -117,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         elif fmt == "dot":
             pieces.append(to_dot(aut, name=name))
         else:
-            pieces.append(json.dumps(to_json(aut), indent=1) + "\n")
+            pieces.append(to_json(aut) + "\n")
     if args.stats:
         width = max(len(f"{o}:{n}") for o, n, *_ in rows)
         lines = [f"{'formula':<{width}}  states  edges  seconds"]

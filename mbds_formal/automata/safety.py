@@ -1,0 +1,403 @@
+"""The safety automaton type: a complete deterministic monitor with BDD guards.
+
+A :class:`SafetyAutomaton` reads one *letter* per step, a valuation of its
+atoms (:class:`~mbds_formal.ltl.ast.AP` or :class:`~mbds_formal.ltl.ast.Cmp`).
+Each atom is a BDD variable of the automaton's manager (``p0, p1, ...`` by
+default; :attr:`SafetyAutomaton.var_of` is the mapping). Every state has a list
+of edges ``(guard, dst)`` whose guards are pairwise disjoint and cover the care
+set (the consistent letters; ``true`` unless given), so the automaton is
+deterministic and complete. At most one state is rejecting: the sink, absorbing,
+with a single self-loop. A finite word is *rejected* when its run reaches the
+sink; for automata made by :func:`~mbds_formal.automata.translate.translate` the
+rejected words are exactly the bad prefixes of the formula.
+
+This module also holds the small BDD helpers the automata stage shares (guard
+evaluation without building BDDs, copying guards between managers, irredundant
+sum-of-cubes covers for printing). BDDs are reached only through
+:mod:`mbds_formal.symbolic.backend`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from typing import Any, TypeAlias
+
+from mbds_formal.ltl.ast import AP, Arith, Atom, Cmp, EnumLit, Int, Term, Var
+from mbds_formal.symbolic.backend import BDDManager, BDDNode
+
+__all__ = [
+    "SafetyAutomaton",
+    "StateId",
+    "Guard",
+    "Edge",
+    "Valuation",
+    "Letter",
+    "atom_label",
+    "cover",
+    "guard_to_expr",
+    "copy_guard",
+]
+
+StateId: TypeAlias = int
+Guard: TypeAlias = BDDNode
+"""An edge guard: a BDD over the automaton's atom variables."""
+Edge: TypeAlias = tuple[Guard, StateId]
+Valuation: TypeAlias = Mapping[Atom | str, bool]
+"""A letter given by name: keys are atoms, their labels, or their BDD variable names."""
+Letter: TypeAlias = Sequence[bool]
+"""A letter given positionally: the value of ``atoms[i]`` at index ``i``."""
+
+
+# ------------------------------------------------------------------ labels
+
+
+def _term_str(t: Term) -> str:
+    if isinstance(t, Var | EnumLit):
+        return t.name
+    if isinstance(t, Int):
+        return str(t.value)
+    assert isinstance(t, Arith), t
+    rhs = _term_str(t.rhs)
+    if isinstance(t.rhs, Arith):
+        rhs = f"({rhs})"
+    return f"{_term_str(t.lhs)} {t.op} {rhs}"
+
+
+def atom_label(atom: Atom) -> str:
+    """The Spot AP name of an atom (``a``, ``pos0 != pos1``).
+
+    Uses :func:`mbds_formal.ltl.printer.atom_label` when it exists, else prints
+    an AP as its name and a comparison as ``lhs op rhs``.
+    """
+    try:
+        from mbds_formal.ltl.printer import atom_label as _printer_label
+    except ImportError:
+        _printer_label = None
+    if _printer_label is not None:
+        return str(_printer_label(atom))
+    if isinstance(atom, AP):
+        return atom.name
+    assert isinstance(atom, Cmp), atom
+    return f"{_term_str(atom.lhs)} {atom.op} {_term_str(atom.rhs)}"
+
+
+# ------------------------------------------------------------- BDD helpers
+
+
+def _split(u: BDDNode) -> tuple[str, BDDNode, BDDNode]:
+    """``(var, low, high)`` of a non-constant node, complement edges resolved."""
+    lo, hi = u.low, u.high
+    if u.negated:
+        lo, hi = ~lo, ~hi
+    return u.var, lo, hi
+
+
+def _eval(mgr: BDDManager, u: BDDNode, value: Mapping[str, bool]) -> bool:
+    """Evaluate a BDD under an assignment of its variables (no BDD is built).
+
+    Walks one path from the root; complement bits are tracked as a parity.
+    """
+    neg = False
+    while u.var is not None:
+        neg ^= bool(u.negated)
+        u = u.high if value[u.var] else u.low
+    return bool(u == mgr.true) != neg
+
+
+def copy_guard(
+    u: BDDNode,
+    dst: BDDManager,
+    rename: Mapping[str, str],
+    memo: dict[Any, BDDNode] | None = None,
+) -> BDDNode:
+    """Copy a BDD into manager ``dst``, renaming variables by ``rename``.
+
+    The source manager is ``u.bdd``; variables missing in ``dst`` must be
+    declared by the caller. ``memo`` may be shared between calls on one source.
+    """
+    if memo is None:
+        memo = {}
+    src = u.bdd
+    if u == src.true:
+        return dst.true
+    if u == src.false:
+        return dst.false
+    key = int(u)
+    hit = memo.get(key)
+    if hit is not None:
+        return hit
+    var, lo, hi = _split(u)
+    x = dst.var(rename[var])
+    r = (x & copy_guard(hi, dst, rename, memo)) | (~x & copy_guard(lo, dst, rename, memo))
+    memo[key] = r
+    return r
+
+
+def _top(mgr: BDDManager, *us: BDDNode) -> str | None:
+    best: tuple[int, str] | None = None
+    for u in us:
+        if u.var is not None:
+            lv = mgr.level_of_var(u.var)
+            if best is None or lv < best[0]:
+                best = (lv, u.var)
+    return None if best is None else best[1]
+
+
+def cover(mgr: BDDManager, lower: BDDNode, upper: BDDNode | None = None) -> list[dict[str, bool]]:
+    """An irredundant sum of cubes ``C`` with ``lower <= C <= upper``.
+
+    Minato-Morreale ISOP. ``upper`` defaults to ``lower``; a wider ``upper``
+    (``guard | ~care``) lets don't-care letters shorten the cover. Each cube is
+    a ``{var: polarity}`` dict; ``[]`` is false, ``[{}]`` is true.
+    """
+    if upper is None:
+        upper = lower
+    memo: dict[tuple[int, int], tuple[list[dict[str, bool]], BDDNode]] = {}
+
+    def isop(lo: BDDNode, up: BDDNode) -> tuple[list[dict[str, bool]], BDDNode]:
+        if lo == mgr.false:
+            return [], mgr.false
+        if up == mgr.true:
+            return [{}], mgr.true
+        key = (int(lo), int(up))
+        hit = memo.get(key)
+        if hit is not None:
+            return hit
+        x = _top(mgr, lo, up)
+        assert x is not None, (lo, up)
+        l0, l1 = mgr.let({x: False}, lo), mgr.let({x: True}, lo)
+        u0, u1 = mgr.let({x: False}, up), mgr.let({x: True}, up)
+        c0, f0 = isop(l0 & ~u1, u0)
+        c1, f1 = isop(l1 & ~u0, u1)
+        c2, f2 = isop((l0 & ~f0) | (l1 & ~f1), u0 & u1)
+        xv = mgr.var(x)
+        f = (~xv & f0) | (xv & f1) | f2
+        cubes = [{**c, x: False} for c in c0] + [{**c, x: True} for c in c1] + c2
+        memo[key] = (cubes, f)
+        return cubes, f
+
+    cubes, _ = isop(lower, upper)
+    isop = None  # type: ignore[assignment]  # break the closure cycle that holds BDD nodes
+    memo.clear()
+    return cubes
+
+
+def guard_to_expr(
+    mgr: BDDManager,
+    guard: BDDNode,
+    names: Mapping[str, str],
+    *,
+    care: BDDNode | None = None,
+    and_: str = "&",
+    or_: str = " | ",
+    not_: str = "!",
+    true: str = "t",
+    false: str = "f",
+    order: Mapping[str, int] | None = None,
+) -> str:
+    """Print a guard as a sum of cubes, variables printed through ``names``.
+
+    Args:
+        names: BDD variable name -> printed name (``"0"`` for HOA, an atom label for DOT).
+        care: letters outside ``care`` are don't-cares.
+        order: sort key of variables inside a cube (default: BDD level).
+    """
+    upper = guard if care is None else (guard | ~care)
+    cubes = cover(mgr, guard & (mgr.true if care is None else care), upper)
+    if not cubes:
+        return false
+    if cubes == [{}]:
+        return true
+    key = order if order is not None else {v: mgr.level_of_var(v) for v in names}
+    parts = []
+    for cube in cubes:
+        lits = [
+            ("" if pol else not_) + names[v]
+            for v, pol in sorted(cube.items(), key=lambda vp: key[vp[0]])
+        ]
+        parts.append(and_.join(lits))
+    return or_.join(parts)
+
+
+# ------------------------------------------------------------- automaton
+
+
+class SafetyAutomaton:
+    """A complete deterministic safety automaton (monitor) over atoms.
+
+    Attributes:
+        manager: the BDD manager holding the guards.
+        atoms: the atoms, in order; ``atoms[i]`` is HOA AP number ``i``.
+        var_names: the BDD variable of each atom (``var_names[i]`` for ``atoms[i]``).
+        var_of: atom -> BDD variable name.
+        num_states: states are ``0 .. num_states-1``.
+        initial: the initial state.
+        sink: the rejecting sink, or ``None`` when no word is ever rejected.
+        edges: ``edges[s]`` is a tuple of ``(guard, dst)``; guards of one state
+            are disjoint, non-false, and their union is :attr:`care`.
+        care: the consistent letters (a BDD over the atom variables; ``true`` by default).
+        name: a free-text name (HOA ``name:``), e.g. the printed formula.
+        controllable: indices of atoms listed in HOA ``controllable-AP:``.
+    """
+
+    __slots__ = (
+        "manager",
+        "atoms",
+        "var_names",
+        "var_of",
+        "num_states",
+        "initial",
+        "sink",
+        "edges",
+        "care",
+        "name",
+        "controllable",
+        "_lookup",
+    )
+
+    def __init__(
+        self,
+        manager: BDDManager,
+        atoms: Sequence[Atom],
+        var_names: Sequence[str],
+        *,
+        num_states: int,
+        initial: StateId,
+        sink: StateId | None,
+        edges: Sequence[Iterable[Edge]],
+        care: BDDNode | None = None,
+        name: str | None = None,
+        controllable: Iterable[int] = (),
+        check: bool = True,
+    ) -> None:
+        self.manager = manager
+        self.atoms: tuple[Atom, ...] = tuple(atoms)
+        self.var_names: tuple[str, ...] = tuple(var_names)
+        assert len(self.atoms) == len(self.var_names), (self.atoms, self.var_names)
+        self.var_of: dict[Atom, str] = dict(zip(self.atoms, self.var_names, strict=True))
+        self.num_states = num_states
+        self.initial = initial
+        self.sink = sink
+        self.edges: tuple[tuple[Edge, ...], ...] = tuple(tuple(es) for es in edges)
+        self.care = manager.true if care is None else care
+        self.name = name
+        self.controllable: tuple[int, ...] = tuple(sorted(set(controllable)))
+        lookup: dict[Any, str] = {}
+        for a, v in zip(self.atoms, self.var_names, strict=True):
+            lookup[v] = v
+            lookup[a] = v
+            lookup.setdefault(atom_label(a), v)
+        self._lookup = lookup
+        if check:
+            self.check()
+
+    # ---------------------------------------------------------- structure
+
+    @property
+    def num_edges(self) -> int:
+        """Number of edges (one per (source, destination) pair), the sink's self-loop excluded."""
+        return sum(len(es) for s, es in enumerate(self.edges) if s != self.sink)
+
+    @property
+    def states(self) -> range:
+        """``range(num_states)``."""
+        return range(self.num_states)
+
+    def check(self) -> None:
+        """Assert the invariants: deterministic, complete over ``care``, one absorbing sink."""
+        mgr = self.manager
+        n = self.num_states
+        assert n >= 1 and len(self.edges) == n, (n, len(self.edges))
+        assert 0 <= self.initial < n, self.initial
+        assert self.sink is None or 0 <= self.sink < n, self.sink
+        allowed = set(self.var_names)
+        for s, es in enumerate(self.edges):
+            union = mgr.false
+            dsts = set()
+            for g, d in es:
+                assert 0 <= d < n, (s, d)
+                assert g != mgr.false, ("false guard", s, d)
+                assert d not in dsts, ("two edges to one destination", s, d)
+                dsts.add(d)
+                assert (union & g) == mgr.false, ("overlapping guards", s)
+                assert mgr.support(g) <= allowed, (mgr.support(g), allowed)
+                union = union | g
+            assert union == self.care, ("incomplete state", s)
+            if s == self.sink:
+                assert dsts == {s}, ("sink is not absorbing", s, dsts)
+
+    # ----------------------------------------------------------- running
+
+    def _assignment(self, valuation: Valuation | Letter) -> dict[str, bool]:
+        if isinstance(valuation, Mapping):
+            out: dict[str, bool] = {}
+            for k, val in valuation.items():
+                v = self._lookup.get(k)
+                if v is not None:
+                    out[v] = bool(val)
+            return out
+        if len(valuation) != len(self.var_names):
+            raise ValueError(f"a letter has {len(self.var_names)} values, got {len(valuation)}")
+        return {v: bool(b) for v, b in zip(self.var_names, valuation, strict=True)}
+
+    def _step(self, state: StateId, value: Mapping[str, bool]) -> StateId:
+        for g, d in self.edges[state]:
+            try:
+                if _eval(self.manager, g, value):
+                    return d
+            except KeyError as e:
+                raise ValueError(
+                    f"the valuation gives no value to the atom variable {e.args[0]}"
+                ) from None
+        raise ValueError("the letter is outside the care set of the automaton")
+
+    def step(self, state: StateId, valuation: Valuation | Letter) -> StateId:
+        """The successor of ``state`` on one letter.
+
+        Args:
+            valuation: atom (or its label, or its BDD variable) -> bool; or a
+                sequence of bools indexed like :attr:`atoms`.
+
+        Raises:
+            ValueError: an atom the guards test has no value, or the letter is
+                outside the care set.
+        """
+        return self._step(state, self._assignment(valuation))
+
+    successor = step
+    """``successor(state, letter)``: the explicit view used by tests (same as :meth:`step`)."""
+
+    def run(
+        self, word: Iterable[Valuation | Letter], start: StateId | None = None
+    ) -> Iterator[StateId]:
+        """The states visited after each letter of ``word``."""
+        s = self.initial if start is None else start
+        for letter in word:
+            s = self.step(s, letter)
+            yield s
+
+    def rejects(self, word: Iterable[Valuation | Letter]) -> bool:
+        """True iff the run on the finite ``word`` reaches the sink (a bad prefix)."""
+        if self.sink is None:
+            return False
+        s = self.initial
+        if s == self.sink:
+            return True
+        for letter in word:
+            s = self.step(s, letter)
+            if s == self.sink:
+                return True
+        return False
+
+    def letters(self) -> Iterator[tuple[bool, ...]]:
+        """All ``2**len(atoms)`` letters as bool tuples (for tests over few atoms)."""
+        k = len(self.atoms)
+        for i in range(2**k):
+            yield tuple(bool((i >> j) & 1) for j in range(k))
+
+    def __repr__(self) -> str:
+        sink = "none" if self.sink is None else str(self.sink)
+        return (
+            f"<SafetyAutomaton {self.num_states} states, {self.num_edges} edges, "
+            f"initial {self.initial}, sink {sink}, atoms {[atom_label(a) for a in self.atoms]}>"
+        )

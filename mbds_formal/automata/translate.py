@@ -1,0 +1,474 @@
+"""LTL safety formulas to minimal deterministic safety automata (builtin backend).
+
+The translation is *formula progression with canonical BDD states*:
+
+1. **NNF.** The formula is put in negation normal form over literals,
+   ``& | X G W R`` (``U F M X[!]`` are refused: not syntactic safety; the check
+   of :mod:`mbds_formal.ltl.classify` is used when it exists). Bounded sugar
+   expands: ``X[n] f = X..X f``, ``F[a..b] f = X^a (f | X(f | ... X f))``,
+   ``G[a..b] f = X^a (f & X(f & ... X f))``.
+2. **Obligation variables.** Every sub-formula that can be pending at the next
+   position gets one BDD variable ``v_ψ``: the root, each argument of ``X``, and
+   each ``G``/``W``/``R`` sub-formula. The atoms are BDD variables placed *above*
+   all obligation variables.
+3. **Progression.** ``prog(ψ)`` is a BDD over atoms (the current letter) and
+   obligation variables (what must hold from the next position on):
+   ``prog(p) = p``, ``prog(X ψ) = v_ψ``, ``prog(G ψ) = prog(ψ) ∧ v_Gψ``,
+   ``prog(ψ W χ) = prog(χ) ∨ (prog(ψ) ∧ v_ψWχ)``,
+   ``prog(ψ R χ) = prog(χ) ∧ (prog(ψ) ∨ v_ψRχ)``. A *state* is a BDD ``S`` over
+   obligation variables (initially ``v_root``); ``T = S[v_ψ := prog(ψ)]``
+   (one simultaneous substitution). The successors are the distinct nodes of
+   ``T`` at the boundary between the atom block and the obligation block, and
+   the guard of a successor is the disjunction of the atom paths reaching it,
+   so the alphabet is never enumerated. The ``false`` node is the sink.
+4. **Bounded chains.** The expansion of ``F[0..m] f`` makes obligations
+   ``F[0..i] f`` with ``F[0..i] f ⇒ F[0..i+1] f`` (and dually for ``G``). The
+   conjunction ``C`` of these valid implications is conjoined to every state,
+   so ``v_i ∧ v_j`` and ``v_min(i,j)`` become one BDD: ``G(r -> F[0..k] a)``
+   explores ``k + 2`` states, not ``2^k``. Since ``C`` holds on every word,
+   ``S ∧ C`` is equivalent to ``S``; it is ``false`` only when ``S`` is.
+5. **Pruning and minimisation.** States from which every infinite path
+   reaches the sink are merged into it (:func:`~.minimize.prune`), so the
+   rejected prefixes are exactly the bad prefixes; then partition refinement
+   (:func:`~.minimize.minimize`).
+
+The translation runs in a shared private BDD manager (atoms ``p0 ..`` in a
+fixed top block, obligation variables below, no reordering); automata made
+without ``manager=`` live in it, and with ``manager=`` the guards are copied
+into the caller's manager over the atom variables only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Literal
+
+from mbds_formal.errors import BackendError, NotSafetyError
+from mbds_formal.ltl.ast import (
+    AP,
+    BinOp,
+    Bounded,
+    Cmp,
+    Const,
+    Formula,
+    Not,
+    UnOp,
+    atoms,
+)
+from mbds_formal.symbolic.backend import BDDManager, BDDNode, new_manager
+
+from .minimize import minimize
+from .safety import SafetyAutomaton, _split, copy_guard
+
+__all__ = ["translate", "Backend"]
+
+Backend = Literal["builtin", "spot"]
+
+
+# ------------------------------------------------------------------ printing
+
+
+def _fmt(f: Formula) -> str:
+    """The formula in Spot syntax (the ltl printer when present, else a local one)."""
+    try:
+        from mbds_formal.ltl.printer import to_string
+    except ImportError:
+        to_string = None
+    if to_string is not None:
+        return str(to_string(f, full_parens=True))
+    from .safety import atom_label
+
+    if isinstance(f, Const):
+        return "true" if f.value else "false"
+    if isinstance(f, AP | Cmp):
+        lab = atom_label(f)
+        return lab if isinstance(f, AP) and lab.isidentifier() else f'"{lab}"'
+    if isinstance(f, Not):
+        return f"!{_fmt(f.arg)}"
+    if isinstance(f, UnOp):
+        return f"{f.op}({_fmt(f.arg)})"
+    if isinstance(f, Bounded):
+        rng = f"[{f.lo}]" if f.op == "X" else f"[{f.lo}..{f.hi}]"
+        return f"{f.op}{rng}({_fmt(f.arg)})"
+    assert isinstance(f, BinOp), f
+    return f"({_fmt(f.lhs)} {f.op} {_fmt(f.rhs)})"
+
+
+# ------------------------------------------------------------------ NNF
+
+
+class _NNF:
+    """Negation normal form with bounded operators expanded; records chain implications."""
+
+    def __init__(self) -> None:
+        self.memo: dict[tuple[Formula, bool], Formula] = {}
+        self.implications: list[tuple[Formula, Formula]] = []
+        """Pairs ``(stronger, weaker)`` of valid implications between chain obligations."""
+
+    def __call__(self, f: Formula, neg: bool = False) -> Formula:
+        key = (f, neg)
+        hit = self.memo.get(key)
+        if hit is None:
+            hit = self._nnf(f, neg)
+            self.memo[key] = hit
+        return hit
+
+    def _nnf(self, f: Formula, neg: bool) -> Formula:
+        pos = f.pos
+        if isinstance(f, Const):
+            return Const(f.value != neg, pos=pos)
+        if isinstance(f, AP | Cmp):
+            return Not(f, pos=pos) if neg else f
+        if isinstance(f, Not):
+            return self(f.arg, not neg)
+        if isinstance(f, UnOp):
+            if f.op == "X":
+                return UnOp("X", self(f.arg, neg), pos=pos)
+            if f.op == "X[!]":
+                return UnOp("X" if neg else "X[!]", self(f.arg, neg), pos=pos)
+            op = {"F": "G", "G": "F"}[f.op] if neg else f.op
+            return UnOp(op, self(f.arg, neg), pos=pos)  # type: ignore[arg-type]
+        if isinstance(f, Bounded):
+            g = self(f.arg, neg)
+            op = f.op if not neg or f.op == "X" else {"F": "G", "G": "F"}[f.op]
+            if op == "X":
+                return self._xs(g, f.lo)
+            if f.hi < f.lo:  # an empty window
+                return Const(op == "G", pos=pos)
+            chain = g
+            for _ in range(f.hi - f.lo):
+                nxt = BinOp("|" if op == "F" else "&", g, UnOp("X", chain), pos=pos)
+                self.implications.append((chain, nxt) if op == "F" else (nxt, chain))
+                chain = nxt
+            return self._xs(chain, f.lo)
+        assert isinstance(f, BinOp), f
+        a, b = f.lhs, f.rhs
+        op = f.op
+        if op in ("&", "|"):
+            return BinOp(
+                {"&": "|", "|": "&"}[op] if neg else op, self(a, neg), self(b, neg), pos=pos
+            )
+        if op == "->":
+            return BinOp("&" if neg else "|", self(a, not neg), self(b, neg), pos=pos)
+        if op in ("<->", "xor"):
+            eq = (op == "<->") != neg
+            if eq:
+                return BinOp(
+                    "|",
+                    BinOp("&", self(a), self(b), pos=pos),
+                    BinOp("&", self(a, True), self(b, True), pos=pos),
+                    pos=pos,
+                )
+            return BinOp(
+                "|",
+                BinOp("&", self(a), self(b, True), pos=pos),
+                BinOp("&", self(a, True), self(b), pos=pos),
+                pos=pos,
+            )
+        dual = {"U": "R", "R": "U", "W": "M", "M": "W"}
+        return BinOp(dual[op] if neg else op, self(a, neg), self(b, neg), pos=pos)  # type: ignore[arg-type]
+
+    @staticmethod
+    def _xs(g: Formula, n: int) -> Formula:
+        for _ in range(n):
+            g = UnOp("X", g)
+        return g
+
+
+def _first_unsafe(g: Formula, allow_strong_next: bool) -> Formula | None:
+    """The first sub-formula of an NNF formula outside the safety fragment."""
+    stack = [g]
+    while stack:
+        h = stack.pop()
+        if isinstance(h, UnOp):
+            if h.op == "F" or (h.op == "X[!]" and not allow_strong_next):
+                return h
+            stack.append(h.arg)
+        elif isinstance(h, BinOp):
+            if h.op in ("U", "M"):
+                return h
+            stack.extend((h.rhs, h.lhs))
+    return None
+
+
+def _check_safety(f: Formula, nnf_f: Formula) -> None:
+    """Raise :class:`NotSafetyError` unless ``f`` is syntactic safety."""
+    try:
+        from mbds_formal.ltl.classify import check_safety
+    except ImportError:
+        check_safety = None
+    if check_safety is not None:
+        check_safety(f)
+    bad = _first_unsafe(nnf_f, allow_strong_next=check_safety is not None)
+    if bad is None:
+        return
+    text = _fmt(bad)
+    hint = None
+    if isinstance(bad, UnOp) and bad.op == "F":
+        hint = f"{text} is a liveness obligation; bound it: F[0..k] {_fmt(bad.arg)}"
+    elif isinstance(bad, BinOp):
+        weak = "W" if bad.op == "U" else "R"
+        hint = (
+            f"{bad.op} requires its right side to happen; use the weak {weak} or a bounded F[0..k]"
+        )
+    elif isinstance(bad, UnOp):
+        hint = "strong next X[!] is not safety; use X"
+    pos = bad.pos
+    raise NotSafetyError(
+        f"not a safety formula: {text} (in negation normal form) is not in the safety fragment",
+        subformula=text,
+        file=pos.file if pos else None,
+        line=pos.line if pos else None,
+        column=pos.col if pos else None,
+        hint=hint,
+    )
+
+
+# ------------------------------------------------------------ progression
+
+
+class _Progression:
+    """Obligation variables and their progressions ``prog(ψ)`` in one manager."""
+
+    def __init__(self, mgr: BDDManager, atom_var: Mapping[Formula, str]) -> None:
+        self.mgr = mgr
+        self.atom_var = atom_var
+        self.ob_var: dict[Formula, str] = {}
+        self.defs: dict[str, BDDNode] = {}
+        self.pending: list[Formula] = []
+        self.memo: dict[Formula, BDDNode] = {}
+
+    def ob(self, g: Formula) -> BDDNode:
+        """The variable ``v_g`` (constants stay constants)."""
+        if isinstance(g, Const):
+            return self.mgr.true if g.value else self.mgr.false
+        v = self.ob_var.get(g)
+        if v is None:
+            v = f"_ob{len(self.ob_var)}"
+            if v not in self.mgr.vars:
+                self.mgr.declare(v)
+            self.ob_var[g] = v
+            self.pending.append(g)
+        return self.mgr.var(v)
+
+    def close(self) -> None:
+        """Compute ``prog`` of every obligation, creating new ones as they appear."""
+        while self.pending:
+            g = self.pending.pop()
+            self.defs[self.ob_var[g]] = self.prog(g)
+
+    def prog(self, g: Formula) -> BDDNode:
+        hit = self.memo.get(g)
+        if hit is not None:
+            return hit
+        mgr = self.mgr
+        if isinstance(g, Const):
+            r = mgr.true if g.value else mgr.false
+        elif isinstance(g, AP | Cmp):
+            r = mgr.var(self.atom_var[g])
+        elif isinstance(g, Not):
+            assert isinstance(g.arg, AP | Cmp), g
+            r = ~mgr.var(self.atom_var[g.arg])
+        elif isinstance(g, UnOp):
+            if g.op in ("X", "X[!]"):  # X[!] only when the classifier accepted it
+                r = self.ob(g.arg)
+            else:
+                assert g.op == "G", g
+                r = self.prog(g.arg) & self.ob(g)
+        else:
+            assert isinstance(g, BinOp), g
+            if g.op == "&":
+                r = self.prog(g.lhs) & self.prog(g.rhs)
+            elif g.op == "|":
+                r = self.prog(g.lhs) | self.prog(g.rhs)
+            elif g.op == "W":
+                r = self.prog(g.rhs) | (self.prog(g.lhs) & self.ob(g))
+            else:
+                assert g.op == "R", g
+                r = self.prog(g.rhs) & (self.prog(g.lhs) | self.ob(g))
+        self.memo[g] = r
+        return r
+
+
+def _boundary(mgr: BDDManager, t: BDDNode, num_atoms: int) -> dict[BDDNode, BDDNode]:
+    """Split ``t`` at the atom/obligation boundary: successor node -> guard."""
+    memo: dict[int, dict[BDDNode, BDDNode]] = {}
+    var_cache: dict[str, BDDNode] = {}
+
+    def walk(u: BDDNode) -> dict[BDDNode, BDDNode]:
+        if u.var is None or mgr.level_of_var(u.var) >= num_atoms:
+            return {u: mgr.true}
+        key = int(u)
+        hit = memo.get(key)
+        if hit is not None:
+            return hit
+        var, lo, hi = _split(u)
+        x = var_cache.get(var)
+        if x is None:
+            x = var_cache[var] = mgr.var(var)
+        out: dict[BDDNode, BDDNode] = {}
+        for node, g in walk(lo).items():
+            out[node] = ~x & g
+        for node, g in walk(hi).items():
+            out[node] = (out[node] | (x & g)) if node in out else (x & g)
+        memo[key] = out
+        return out
+
+    out = walk(t)
+    walk = None  # type: ignore[assignment]  # break the closure cycle that holds BDD nodes
+    return out
+
+
+_WORK: list[tuple[BDDManager, int]] = []
+
+
+def _work_manager(num_atoms: int) -> tuple[BDDManager, int]:
+    """The shared translation manager and the size of its atom block.
+
+    Creating a CUDD manager costs milliseconds, more than translating a small
+    formula, so one manager is kept: atom variables ``p0 .. p{block-1}`` on
+    top, obligation variables ``_ob0, _ob1, ...`` (reused between translations)
+    below. A formula with more atoms than the block gets a new, larger manager.
+    """
+    if _WORK and _WORK[0][1] >= num_atoms:
+        return _WORK[0]
+    block = max(64, 2 * num_atoms)
+    mgr = new_manager()
+    mgr.declare(*(f"p{i}" for i in range(block)))
+    _WORK[:] = [(mgr, block)]
+    return _WORK[0]
+
+
+def _translate_builtin(
+    f: Formula,
+    *,
+    manager: BDDManager | None,
+    care: BDDNode | None,
+    atom_vars: Mapping[Formula, str] | None,
+) -> SafetyAutomaton:
+    nnf = _NNF()
+    g = nnf(f)
+    _check_safety(f, g)
+    atom_list = atoms(f)
+    if atom_vars is None:
+        names = [f"p{i}" for i in range(len(atom_list))]
+    else:
+        names = [atom_vars[a] for a in atom_list]
+    if manager is None and care is not None:
+        manager = care.bdd
+    mgr, block = _work_manager(len(atom_list))
+    priv = [f"p{i}" for i in range(len(atom_list))]
+    atom_var = dict(zip(atom_list, priv, strict=True))
+    care_priv = mgr.true
+    if care is not None:
+        to_priv = dict(zip(names, priv, strict=True))
+        extra = manager.support(care) - set(names)  # type: ignore[union-attr]
+        if extra:
+            raise ValueError(
+                "the care set depends on variables that are not atoms of the formula: "
+                f"{sorted(extra)}"
+            )
+        care_priv = copy_guard(care, mgr, to_priv)
+    pg = _Progression(mgr, atom_var)
+    init = pg.ob(g)
+    pg.close()
+    chain = mgr.true
+    for strong, weak in nnf.implications:
+        vs, vw = pg.ob_var.get(strong), pg.ob_var.get(weak)
+        if vs is not None and vw is not None:
+            chain = chain & (~mgr.var(vs) | mgr.var(vw))
+    init = init & chain
+    ids: dict[BDDNode, int] = {init: 0}
+    order = [init]
+    edges: list[list[tuple[BDDNode, int]]] = []
+    k = block
+    i = 0
+    while i < len(order):
+        s = order[i]
+        i += 1
+        t = mgr.let(pg.defs, s) if s.var is not None and pg.defs else s
+        t = t & care_priv
+        merged: dict[int, BDDNode] = {}
+        for node, guard in _boundary(mgr, t, k).items():
+            if care is not None:
+                # letters outside the care set reach ``false`` in ``t``: drop them
+                guard = guard & care_priv
+                if guard == mgr.false:
+                    continue
+            nxt = node & chain
+            d = ids.get(nxt)
+            if d is None:
+                d = ids[nxt] = len(order)
+                order.append(nxt)
+            merged[d] = (merged[d] | guard) if d in merged else guard
+        edges.append(sorted(((gd, d) for d, gd in merged.items()), key=lambda e: e[1]))
+    sink = ids.get(mgr.false)
+    raw = SafetyAutomaton(
+        mgr,
+        atom_list,
+        priv,
+        num_states=len(order),
+        initial=0,
+        sink=sink,
+        edges=edges,
+        care=care_priv,
+        name=_fmt(f),
+        check=False,
+    )
+    aut = minimize(raw)
+    if manager is None:
+        return aut
+    # copy the guards into the caller's manager, over the caller's variable names
+    missing = [v for v in names if v not in manager.vars]
+    if missing:
+        manager.declare(*missing)
+    rename = dict(zip(priv, names, strict=True))
+    memo: dict[object, BDDNode] = {}
+    return SafetyAutomaton(
+        manager,
+        aut.atoms,
+        names,
+        num_states=aut.num_states,
+        initial=aut.initial,
+        sink=aut.sink,
+        edges=[[(copy_guard(gd, manager, rename, memo), d) for gd, d in es] for es in aut.edges],
+        care=manager.true if care is None else care,
+        name=aut.name,
+        check=False,
+    )
+
+
+def translate(
+    f: Formula,
+    *,
+    backend: Backend = "builtin",
+    manager: BDDManager | None = None,
+    care: BDDNode | None = None,
+    atom_vars: Mapping[Formula, str] | None = None,
+) -> SafetyAutomaton:
+    """The minimal complete deterministic safety automaton of a safety formula.
+
+    Args:
+        f: a syntactic safety formula.
+        backend: ``"builtin"`` (default, formula progression) or ``"spot"``.
+        manager: the BDD manager the guards should live in (default: a fresh one).
+        care: a BDD over the atom variables: the consistent letters. Guards are
+            restricted to it; other letters are don't-cares.
+        atom_vars: BDD variable name of each atom (default ``p0, p1, ...`` in
+            order of first occurrence). Pass one mapping for automata that
+            share a manager and are to be combined.
+
+    Returns:
+        A minimal automaton whose rejected words are exactly the bad prefixes of ``f``.
+
+    Raises:
+        NotSafetyError: ``f`` is not syntactic safety (names the sub-formula).
+        BackendError: the requested backend is unavailable.
+    """
+    if backend == "spot":
+        from .spot_backend import translate_spot
+
+        return translate_spot(f, manager=manager, care=care, atom_vars=atom_vars)
+    if backend != "builtin":
+        raise BackendError(f"unknown translation backend {backend!r}; choose builtin or spot")
+    return _translate_builtin(f, manager=manager, care=care, atom_vars=atom_vars)

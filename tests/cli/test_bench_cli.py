@@ -1,0 +1,27 @@
+"""``mbds bench``: the LTL benchmark at a tiny size, and section replacement in docs."""
+
+from __future__ import annotations
+
+from mbds_formal.bench.ltl import format_markdown, generated_family, run_ltl_bench, summary
+from mbds_formal.commands.bench import replace_section
+
+
+def test_ltl_bench_rows_agree_with_mona():
+    fams = [f for f in generated_family(max_x=2, max_gx=2, max_k=2, agents=[2, 3])]
+    rows = run_ltl_bench(fams, mona=True, repeats=1, mona_repeats=1)
+    assert [r["name"] for r in rows] == [n for n, _ in fams]
+    table = format_markdown(rows)
+    assert table.count("\n") == len(rows) + 2
+    if rows[0]["mona_states"] is not None:  # MONA present (CI installs it)
+        assert all(r["same_size"] for r in rows), rows
+        assert "equal minimal sizes on 8/8" in summary(rows)
+
+
+def test_replace_section_keeps_other_sections(tmp_path):
+    doc = tmp_path / "b.md"
+    doc.write_text("# Benchmarks\n\nintro\n\n## A\n\nold a\n\n## B\n\nold b\n")
+    replace_section(str(doc), "A", "new a")
+    text = doc.read_text()
+    assert "new a" in text and "old a" not in text and "old b" in text and "intro" in text
+    replace_section(str(doc), "C", "c body")
+    assert doc.read_text().rstrip().endswith("c body")
