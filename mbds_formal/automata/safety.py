@@ -22,7 +22,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from typing import Any, TypeAlias
 
-from mbds_formal.ltl.ast import AP, Arith, Atom, Cmp, EnumLit, Int, Term, Var
+from mbds_formal.ltl.ast import Atom
+from mbds_formal.ltl.printer import atom_label as _printer_label
 from mbds_formal.symbolic.backend import BDDManager, BDDNode
 
 __all__ = [
@@ -51,34 +52,9 @@ Letter: TypeAlias = Sequence[bool]
 # ------------------------------------------------------------------ labels
 
 
-def _term_str(t: Term) -> str:
-    if isinstance(t, Var | EnumLit):
-        return t.name
-    if isinstance(t, Int):
-        return str(t.value)
-    assert isinstance(t, Arith), t
-    rhs = _term_str(t.rhs)
-    if isinstance(t.rhs, Arith):
-        rhs = f"({rhs})"
-    return f"{_term_str(t.lhs)} {t.op} {rhs}"
-
-
 def atom_label(atom: Atom) -> str:
-    """The Spot AP name of an atom (``a``, ``pos0 != pos1``).
-
-    Uses :func:`mbds_formal.ltl.printer.atom_label` when it exists, else prints
-    an AP as its name and a comparison as ``lhs op rhs``.
-    """
-    try:
-        from mbds_formal.ltl.printer import atom_label as _printer_label
-    except ImportError:
-        _printer_label = None
-    if _printer_label is not None:
-        return str(_printer_label(atom))
-    if isinstance(atom, AP):
-        return atom.name
-    assert isinstance(atom, Cmp), atom
-    return f"{_term_str(atom.lhs)} {atom.op} {_term_str(atom.rhs)}"
+    """The Spot AP name of an atom (``a``, ``pos0 != pos1``), as the LTL printer gives it."""
+    return _printer_label(atom)
 
 
 # ------------------------------------------------------------- BDD helpers

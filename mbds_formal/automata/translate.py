@@ -46,6 +46,7 @@ from typing import Literal
 from mbds_formal.errors import BackendError, NotSafetyError
 from mbds_formal.ltl.ast import (
     AP,
+    Atom,
     BinOp,
     Bounded,
     Cmp,
@@ -55,6 +56,8 @@ from mbds_formal.ltl.ast import (
     UnOp,
     atoms,
 )
+from mbds_formal.ltl.classify import check_safety
+from mbds_formal.ltl.printer import to_string
 from mbds_formal.symbolic.backend import BDDManager, BDDNode, new_manager
 
 from .minimize import minimize
@@ -69,29 +72,8 @@ Backend = Literal["builtin", "spot"]
 
 
 def _fmt(f: Formula) -> str:
-    """The formula in Spot syntax (the ltl printer when present, else a local one)."""
-    try:
-        from mbds_formal.ltl.printer import to_string
-    except ImportError:
-        to_string = None
-    if to_string is not None:
-        return str(to_string(f, full_parens=True))
-    from .safety import atom_label
-
-    if isinstance(f, Const):
-        return "true" if f.value else "false"
-    if isinstance(f, AP | Cmp):
-        lab = atom_label(f)
-        return lab if isinstance(f, AP) and lab.isidentifier() else f'"{lab}"'
-    if isinstance(f, Not):
-        return f"!{_fmt(f.arg)}"
-    if isinstance(f, UnOp):
-        return f"{f.op}({_fmt(f.arg)})"
-    if isinstance(f, Bounded):
-        rng = f"[{f.lo}]" if f.op == "X" else f"[{f.lo}..{f.hi}]"
-        return f"{f.op}{rng}({_fmt(f.arg)})"
-    assert isinstance(f, BinOp), f
-    return f"({_fmt(f.lhs)} {f.op} {_fmt(f.rhs)})"
+    """The formula in Spot syntax, fully parenthesised."""
+    return to_string(f, full_parens=True)
 
 
 # ------------------------------------------------------------------ NNF
@@ -145,9 +127,8 @@ class _NNF:
         a, b = f.lhs, f.rhs
         op = f.op
         if op in ("&", "|"):
-            return BinOp(
-                {"&": "|", "|": "&"}[op] if neg else op, self(a, neg), self(b, neg), pos=pos
-            )
+            dual_op: Literal["&", "|"] = "|" if op == "&" else "&"
+            return BinOp(dual_op if neg else op, self(a, neg), self(b, neg), pos=pos)
         if op == "->":
             return BinOp("&" if neg else "|", self(a, not neg), self(b, neg), pos=pos)
         if op in ("<->", "xor"):
@@ -192,36 +173,18 @@ def _first_unsafe(g: Formula, allow_strong_next: bool) -> Formula | None:
 
 
 def _check_safety(f: Formula, nnf_f: Formula) -> None:
-    """Raise :class:`NotSafetyError` unless ``f`` is syntactic safety."""
-    try:
-        from mbds_formal.ltl.classify import check_safety
-    except ImportError:
-        check_safety = None
-    if check_safety is not None:
-        check_safety(f)
-    bad = _first_unsafe(nnf_f, allow_strong_next=check_safety is not None)
-    if bad is None:
-        return
-    text = _fmt(bad)
-    hint = None
-    if isinstance(bad, UnOp) and bad.op == "F":
-        hint = f"{text} is a liveness obligation; bound it: F[0..k] {_fmt(bad.arg)}"
-    elif isinstance(bad, BinOp):
-        weak = "W" if bad.op == "U" else "R"
-        hint = (
-            f"{bad.op} requires its right side to happen; use the weak {weak} or a bounded F[0..k]"
+    """Raise :class:`NotSafetyError` unless ``f`` is syntactic safety.
+
+    :func:`mbds_formal.ltl.classify.check_safety` names the offending
+    sub-formula with a hint; the second check guards this module's own NNF.
+    """
+    check_safety(f)
+    bad = _first_unsafe(nnf_f, allow_strong_next=True)
+    if bad is not None:  # pragma: no cover - the two NNFs agree on the fragment
+        raise NotSafetyError(
+            f"not a safety formula: {_fmt(bad)} is not in the safety fragment",
+            subformula=_fmt(bad),
         )
-    elif isinstance(bad, UnOp):
-        hint = "strong next X[!] is not safety; use X"
-    pos = bad.pos
-    raise NotSafetyError(
-        f"not a safety formula: {text} (in negation normal form) is not in the safety fragment",
-        subformula=text,
-        file=pos.file if pos else None,
-        line=pos.line if pos else None,
-        column=pos.col if pos else None,
-        hint=hint,
-    )
 
 
 # ------------------------------------------------------------ progression
@@ -230,7 +193,7 @@ def _check_safety(f: Formula, nnf_f: Formula) -> None:
 class _Progression:
     """Obligation variables and their progressions ``prog(ψ)`` in one manager."""
 
-    def __init__(self, mgr: BDDManager, atom_var: Mapping[Formula, str]) -> None:
+    def __init__(self, mgr: BDDManager, atom_var: Mapping[Atom, str]) -> None:
         self.mgr = mgr
         self.atom_var = atom_var
         self.ob_var: dict[Formula, str] = {}
