@@ -1,0 +1,465 @@
+"""The k-step look-ahead shield (paper, Section 5).
+
+:class:`ShieldGame` is the product of a safety spec with a finite abstraction,
+for one group of agents, as a Mealy game: in every step the environment
+supplies the agents' state (the label ``l`` of the paper's ``Σ_I = L × A``)
+and the proposed joint action, the system — the shield — answers with the
+executed joint action (``Σ_O = A``). Variables:
+
+- environment: the group's state variables (``pos{i}``), the proposals
+  (``act{i}_in``) and flags ``_bad0, _bad1 ..``, set when the last transition broke
+  part ``m`` of the transition invariant (e.g. agents 0 and 1 swapped cells);
+- system: the executed actions (``act{i}``).
+
+A game state ``(s, proposal, a, bad flags)`` is "the agents are in ``s`` and are
+about to execute ``a``"; the environment then picks ``s' ∈ T(s, a)`` (so
+nondeterministic abstractions are handled: every successor must stay safe).
+
+:meth:`ShieldGame.kstep` builds the shield anchored at a state ``s_0``: the
+forward images ``R_0 = {s_0}, R_{t+1} = post(R_t)`` restrict the game to
+what is reachable within ``k`` steps, the bounded game ``G^k`` is solved there
+(:func:`mbds_formal.games.safety.bounded_safety`, every layer ``W_0 .. W_k``
+kept), and the shield answers at time ``t = 0 .. k-1`` (``t`` steps after
+its construction) from the layer ``W_{k-t}``: ``λ(s, a) = a`` if ``(s, a)`` is
+in the layer, else the safe joint action nearest to ``a`` (:func:`nearest`).
+At ``t = k`` the shield has expired.
+
+Terminal condition (beyond the paper, ``terminal=True``): ``W_0`` is
+intersected with the controlled invariant of the unbounded safety game, so the
+play ends the horizon in a state from which safety can be kept forever; every
+later recomputation is then feasible. Without it a shield can lead the agents
+into a state whose next shield has no safe action (shown in the tests).
+
+Hot path: a query maps the state to a cofactor of a precomputed BDD (no
+string is ever parsed) the first time, and is a dictionary lookup afterwards;
+:meth:`KStepShield.precompute` fills the tables eagerly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from functools import cached_property
+
+from mbds_formal.envs.abstraction import (
+    FiniteAbstraction,
+    Group,
+    JointAction,
+    State,
+    all_agents,
+)
+from mbds_formal.errors import ShieldError
+from mbds_formal.games.arena import GR1Game
+from mbds_formal.games.safety import bounded_safety, safety_winning
+from mbds_formal.ltl.ast import (
+    AP,
+    Arith,
+    BinOp,
+    BoolDomain,
+    Cmp,
+    Formula,
+    Not,
+    UnOp,
+    Var,
+    subformulas,
+)
+from mbds_formal.ltl.classify import conjuncts, is_state_formula
+from mbds_formal.ltl.spec import Spec
+from mbds_formal.symbolic.backend import BackendName
+from mbds_formal.symbolic.context import StateBDD, SymbolicContext
+from mbds_formal.symbolic.relation import PartitionedRelation
+
+__all__ = ["ShieldGame", "KStepShield", "nearest", "spec_invariants", "BAD"]
+
+BAD = "_bad"
+"""Prefix of the environment flags "the last transition violated part m of the spec"."""
+PROPOSAL_SUFFIX = "_in"
+
+
+def nearest(
+    proposal: JointAction,
+    allowed: Sequence[JointAction] | frozenset[JointAction],
+    ranks: Sequence[dict[int, int]],
+) -> JointAction:
+    """The allowed joint action that changes the fewest agents' actions.
+
+    Tie-break, in this order: fewest agents changed; then fewest changed agents
+    given an action other than their first action (``stay`` in the gridworld);
+    then the lexicographically smallest joint action, actions compared by their
+    position in the agent's action list (``ranks[i][a]``). Deterministic.
+
+    Raises:
+        ShieldError: ``allowed`` is empty.
+    """
+    if proposal in allowed:
+        return proposal
+    best: tuple | None = None
+    choice: JointAction | None = None
+    for cand in allowed:
+        changed = 0
+        non_stay = 0
+        for i, (p, a) in enumerate(zip(proposal, cand, strict=True)):
+            if p != a:
+                changed += 1
+                if ranks[i][a] != 0:
+                    non_stay += 1
+        key = (changed, non_stay, tuple(ranks[i][a] for i, a in enumerate(cand)))
+        if best is None or key < best:
+            best, choice = key, cand
+    if choice is None:
+        raise ShieldError("no safe joint action")
+    return choice
+
+
+# ---------------------------------------------------------------- specs
+
+
+def _var_names(f: Formula) -> set[str]:
+    """The variables a propositional (or one-step) formula mentions, primes dropped."""
+    out: set[str] = set()
+    for g in subformulas(f):
+        if isinstance(g, AP):
+            out.add(g.name.rstrip("'"))
+        elif isinstance(g, Cmp):
+            stack: list[object] = [g.lhs, g.rhs]
+            while stack:
+                t = stack.pop()
+                if isinstance(t, Var):
+                    out.add(t.name.rstrip("'"))
+                elif isinstance(t, Arith):
+                    stack += [t.lhs, t.rhs]
+                elif isinstance(t, UnOp):
+                    stack.append(t.arg)
+    return out
+
+
+def _one_step(f: Formula) -> bool:
+    """A boolean combination of state formulas and ``X`` of state formulas."""
+    if is_state_formula(f):
+        return True
+    if isinstance(f, UnOp) and f.op == "X":
+        return is_state_formula(f.arg)
+    if isinstance(f, Not):
+        return _one_step(f.arg)
+    if isinstance(f, BinOp) and f.op in ("&", "|", "->", "<->", "xor"):
+        return _one_step(f.lhs) and _one_step(f.rhs)
+    return False
+
+
+def spec_invariants(
+    spec: Spec, abstraction: FiniteAbstraction, group: Group
+) -> tuple[list[Formula], list[Formula]]:
+    """The state and transition invariants of a spec, for one group.
+
+    Every guarantee must be ``G φ`` with ``φ`` a state formula (a state
+    invariant) or a one-step formula with ``X`` (a transition invariant), over
+    the abstraction's state variables. Conjuncts that mention agents outside
+    the group are left to the shields of those agents.
+
+    Raises:
+        ShieldError: an assumption, a guarantee of another shape, a variable that
+            is not a state variable, or a domain that differs from the abstraction's.
+    """
+    known = {n: d for i in all_agents(abstraction) for n, d in abstraction.state_variables(i)}
+    mine = {n for i in group for n, _ in abstraction.state_variables(i)}
+    where = f"{spec.file}"
+    if spec.assumptions():
+        a = spec.assumptions()[0]
+        raise ShieldError(
+            f"assumption {a.name}: a shield spec has guarantees only", file=where, line=a.pos.line
+        )
+    states: list[Formula] = []
+    trans: list[Formula] = []
+    for g in spec.guarantees():
+        f = g.formula
+        parts: list[Formula] = []
+        for c in conjuncts(f):
+            if not (isinstance(c, UnOp) and c.op == "G" and _one_step(c.arg)):
+                raise ShieldError(
+                    f"guarantee {g.name}: a shield spec is a conjunction of G(φ) with φ a "
+                    "state formula or a formula with one X over state variables",
+                    file=where,
+                    line=g.pos.line,
+                )
+            parts.extend(conjuncts(c.arg))
+        for p in parts:
+            names = _var_names(p)
+            for n in sorted(names):
+                if n not in known:
+                    raise ShieldError(
+                        f"guarantee {g.name}: {n} is not a state variable of the abstraction",
+                        file=where,
+                        line=g.pos.line,
+                    )
+                sv = spec.variables.get(n)
+                if sv is not None and sv.domain != known[n]:
+                    raise ShieldError(
+                        f"guarantee {g.name}: {n} has domain {sv.domain} in the spec but "
+                        f"{known[n]} in the abstraction (adjust the spec's parameters)",
+                        file=where,
+                        line=g.pos.line,
+                    )
+            if not names <= mine:
+                continue
+            (states if is_state_formula(p) else trans).append(p)
+    return states, trans
+
+
+# ---------------------------------------------------------------- the game
+
+
+class ShieldGame:
+    """The product game of a safety spec and an abstraction for one group (built once).
+
+    Args:
+        abstraction: the finite abstraction.
+        group: the agents the shield watches (default: all).
+        spec: a spec whose guarantees are ``G`` of state or one-step formulas over
+            the state variables (see :func:`spec_invariants`); ``None`` uses the
+            abstraction's built-in safety predicate.
+        backend: the BDD backend (``None``: cudd when available).
+
+    Raises:
+        ShieldError: the spec is not a conjunction of invariants over the state variables.
+    """
+
+    def __init__(
+        self,
+        abstraction: FiniteAbstraction,
+        group: Group | None = None,
+        *,
+        spec: Spec | None = None,
+        backend: BackendName | None = None,
+    ) -> None:
+        g = all_agents(abstraction) if group is None else tuple(group)
+        if sorted(set(g)) != list(g) or not g or not all(0 <= i < abstraction.n_agents for i in g):
+            raise ShieldError(f"a group is a sorted tuple of distinct agents, not {g}")
+        self.abstraction = abstraction
+        self.group = g
+        self.spec = spec
+        ctx = self.ctx = SymbolicContext(backend)
+        abstraction.declare(ctx, g)
+        self.state_vars = [n for i in g for n, _ in abstraction.state_variables(i)]
+        self.local_vars = [[n for n, _ in abstraction.state_variables(i)] for i in g]
+        self.action_vars = [abstraction.action_variable(i)[0] for i in g]
+        self.proposal_vars = []
+        for i in g:
+            name, dom = abstraction.action_variable(i)
+            ctx.declare(name + PROPOSAL_SUFFIX, dom, "env")
+            self.proposal_vars.append(name + PROPOSAL_SUFFIX)
+        bdd = ctx.bdd
+        trans = abstraction.transition_relation(ctx, g)
+        if spec is None:
+            safe = abstraction.safe_states(ctx, g)
+            safe_trans = list(abstraction.safe_transitions(ctx, g))
+        else:
+            sf, tf = spec_invariants(spec, abstraction, g)
+            safe = bdd.true
+            for f in sf:
+                safe &= ctx.compile(f)
+            safe_trans = [ctx.compile(f) for f in tf]
+        # one flag per transition part: bad_m' <-> the transition breaks part m
+        self.bad_vars = [f"{BAD}{m}" for m in range(len(safe_trans))]
+        flags = []
+        for name, part in zip(self.bad_vars, safe_trans, strict=True):
+            ctx.declare(name, BoolDomain(), "env")
+            flags.append(bdd.apply("<->", ctx.eq(name, True, primed=True), ~part))
+        self.game = GR1Game(
+            ctx,
+            env_vars=[*self.state_vars, *self.proposal_vars, *self.bad_vars],
+            sys_vars=list(self.action_vars),
+            env_init=bdd.true,
+            sys_init=bdd.true,
+            env_trans=[*trans, *flags],
+            sys_trans=[],
+        )
+        self.no_bad: StateBDD = bdd.true
+        for name in self.bad_vars:
+            self.no_bad &= ~ctx.eq(name, True)
+        self.safe: StateBDD = safe & self.no_bad & ctx.invariant(self.state_vars)
+        # post image over all actions: \E s, a. R(s) & T(s, a, s')
+        qvars = ctx.bits(self.state_vars) + ctx.bits(self.action_vars)
+        self._post = PartitionedRelation(
+            bdd, [*trans, ctx.invariant(self.state_vars, primed=True)], qvars
+        )
+        # bit assignments per (variable, value) for cofactoring without strings
+        self._bits: dict[str, dict[object, dict[str, bool]]] = {}
+        for n in self.state_vars:
+            v = ctx.vars[n]
+            self._bits[n] = {
+                val: {b: bool((code >> k) & 1) for k, b in enumerate(v.bits)}
+                for code, val in enumerate(v.values())
+            }
+        self.ranks = [{a: r for r, a in enumerate(abstraction.actions(i))} for i in g]
+
+    @cached_property
+    def controlled_invariant(self) -> StateBDD:
+        """States (over the state variables) from which the spec can be kept forever.
+
+        With the built-in predicate and an abstraction that offers
+        ``controlled_invariant(ctx, group)`` (the gridworld: every safe state,
+        since all agents can stay), that set; otherwise the safety winning region
+        of the unbounded game, projected on the state variables (computed once).
+        """
+        hook = getattr(self.abstraction, "controlled_invariant", None)
+        if self.spec is None and hook is not None:
+            return hook(self.ctx, self.group) & self.safe
+        w = safety_winning(self.game, self.safe)
+        hidden = [*self.action_vars, *self.proposal_vars, *self.bad_vars]
+        return self.ctx.exist(hidden, w & self.no_bad)
+
+    def post(self, states: StateBDD) -> StateBDD:
+        """States reachable in one step from ``states`` under any joint action."""
+        return self.ctx.unprime(self._post.and_exists(states))
+
+    def state_cube(self, state: State) -> StateBDD:
+        """The BDD of one group state."""
+        u = self.ctx.bdd.true
+        for names, local in zip(self.local_vars, state, strict=True):
+            for n, val in zip(names, local, strict=True):
+                u &= self.ctx.eq(n, val)
+        return u
+
+    def assignment(self, state: State) -> dict[str, bool]:
+        """The bit assignment of a group state (for cofactoring)."""
+        a: dict[str, bool] = {}
+        try:
+            for names, local in zip(self.local_vars, state, strict=True):
+                for n, val in zip(names, local, strict=True):
+                    a.update(self._bits[n][val])
+        except (KeyError, ValueError) as e:
+            raise ShieldError(f"state {state!r} is not a state of group {self.group}") from e
+        return a
+
+    def kstep(self, state: State, k: int, *, terminal: bool = False) -> KStepShield:
+        """Synthesize the k-step shield anchored at ``state`` (``k >= 1``).
+
+        Raises:
+            ShieldError: ``k < 1`` or a malformed state.
+        """
+        if k < 1:
+            raise ShieldError(f"the look-ahead k must be >= 1, not {k}")
+        return KStepShield(self, state, k, terminal=terminal)
+
+
+# ---------------------------------------------------------------- the shield
+
+
+class KStepShield:
+    """A k-step look-ahead shield anchored at a state (the paper's Mealy machine ``S``).
+
+    Built by :meth:`ShieldGame.kstep`. Its time ``t`` (steps since the anchor)
+    is kept by the caller: the shield answers for ``t = 0 .. k-1``.
+
+    Attributes:
+        reach: ``R_0 .. R_k``, the states reachable in exactly ``t`` steps.
+        layers: ``W_0 .. W_k`` of the bounded game on the reachable region.
+        tables: ``tables[t]``, the safe (state, joint action) pairs at time ``t``.
+    """
+
+    def __init__(self, game: ShieldGame, origin: State, k: int, *, terminal: bool) -> None:
+        self.game = game
+        self.origin = tuple(origin)
+        self.k = k
+        self.terminal = terminal
+        ctx = game.ctx
+        r = game.state_cube(self.origin)
+        reach = [r]
+        region = r
+        for _ in range(k):
+            r = game.post(r)
+            reach.append(r)
+            region |= r
+        self.reach = reach
+        term = game.controlled_invariant if terminal else None
+        # The region also goes into every part of env_trans: outside it the environment has
+        # no move, so no preimage leaves the region (those states are then cut by `safe`).
+        # Conjoined into each part, not added as one: clustering would bury a single part.
+        local = dataclasses.replace(game.game, env_trans=[p & region for p in game.game.env_trans])
+        self.layers = bounded_safety(local, k, game.safe & region, term)
+        hidden = [*game.proposal_vars, *game.bad_vars]
+        self.tables = [
+            ctx.exist(hidden, self.layers[k - t] & game.no_bad) & reach[t] for t in range(k)
+        ]
+        self._covers: dict[tuple[int, State], bool] = {}
+        self._allowed: dict[tuple[int, State], frozenset[JointAction]] = {}
+
+    @property
+    def group(self) -> Group:
+        return self.game.group
+
+    def _check_t(self, t: int) -> None:
+        if not 0 <= t < self.k:
+            raise ShieldError(f"shield time {t} outside 0..{self.k - 1}: the shield has expired")
+
+    def covers(self, t: int, state: State) -> bool:
+        """Whether ``state`` is reachable at time ``t`` (inside the shield's region)."""
+        if not 0 <= t < self.k:
+            return False
+        key = (t, state)
+        hit = self._covers.get(key)
+        if hit is None:
+            bdd = self.game.ctx.bdd
+            hit = bdd.let(self.game.assignment(state), self.reach[t]) == bdd.true
+            self._covers[key] = hit
+        return hit
+
+    def allowed(self, t: int, state: State) -> frozenset[JointAction]:
+        """The joint actions that keep the play winning from ``state`` at time ``t``."""
+        key = (t, state)
+        hit = self._allowed.get(key)
+        if hit is not None:
+            return hit
+        self._check_t(t)
+        ctx = self.game.ctx
+        u = ctx.bdd.let(self.game.assignment(state), self.tables[t])
+        names = self.game.action_vars
+        hit = frozenset(tuple(int(v[n]) for n in names) for v in ctx.valuations(u, names))
+        self._allowed[key] = hit
+        return hit
+
+    def decide(
+        self, t: int, state: State, proposal: JointAction
+    ) -> tuple[JointAction, tuple[bool, ...]]:
+        """``λ``: the executed joint action and per-agent "replaced" flags.
+
+        Raises:
+            ShieldError: ``t`` outside ``0..k-1``, ``state`` outside the shield's
+                region at ``t``, or no safe joint action at ``state``.
+        """
+        self._check_t(t)
+        proposal = tuple(proposal)
+        ok = self.allowed(t, state)
+        if proposal in ok:
+            return proposal, (False,) * len(proposal)
+        if not ok:
+            where = "outside the shield's region" if not self.covers(t, state) else "losing"
+            raise ShieldError(
+                f"no safe joint action for group {self.group} at state {state} "
+                f"(step {t} of a {self.k}-step shield; the state is {where})"
+            )
+        out = nearest(proposal, ok, self.game.ranks)
+        return out, tuple(p != a for p, a in zip(proposal, out, strict=True))
+
+    def precompute(self) -> int:
+        """Enumerate every reachable state's safe actions into the lookup tables.
+
+        Returns:
+            The number of (time, state) entries.
+        """
+        ctx = self.game.ctx
+        n = 0
+        for t in range(self.k):
+            for val in ctx.valuations(self.reach[t], self.game.state_vars):
+                s = tuple(tuple(val[v] for v in names) for names in self.game.local_vars)
+                self._covers[(t, s)] = True
+                self.allowed(t, s)
+                n += 1
+        return n
+
+    def region_size(self) -> int:
+        """How many states the shield's reachable region has (all times)."""
+        region = self.reach[0]
+        for r in self.reach[1:]:
+            region |= r
+        return self.game.ctx.count(region, self.game.state_vars)
