@@ -13,7 +13,17 @@ from typing import Any, Literal, Protocol, TypeAlias
 
 from mbds_formal.errors import BackendError
 
-__all__ = ["BDDManager", "BDDNode", "BackendName", "new_manager", "available_backends"]
+__all__ = [
+    "BDDManager",
+    "BDDNode",
+    "BackendName",
+    "new_manager",
+    "available_backends",
+    "backend_name",
+    "and_exists",
+    "node_count",
+    "peak_nodes",
+]
 
 BDDNode: TypeAlias = Any
 """A BDD node of the manager's backend (``dd.cudd.Function`` or ``dd.autoref.Function``)."""
@@ -102,3 +112,44 @@ def new_manager(backend: BackendName | None = None, *, reordering: bool = False)
         raise BackendError(f"unknown BDD backend {backend!r}; choose cudd or autoref")
     bdd.configure(reordering=reordering)
     return bdd  # type: ignore[no-any-return]
+
+
+# ------------------------------------------------------------ backend-specific ops
+# The two backends differ in how they quantify over a conjunction: dd.cudd has
+# a fused ``and_exists`` (CUDD's AndAbstract), dd.autoref does not. These helpers
+# hide the difference; callers never branch on the backend themselves.
+
+
+def backend_name(bdd: BDDManager) -> BackendName:
+    """``"cudd"`` or ``"autoref"`` for a manager made by :func:`new_manager`."""
+    mod = type(bdd).__module__
+    return "cudd" if mod.startswith("dd.cudd") else "autoref"
+
+
+def and_exists(bdd: BDDManager, u: BDDNode, v: BDDNode, qvars: Iterable[str]) -> BDDNode:
+    r"""``\E qvars: u /\ v`` in one pass where the backend can (CUDD's AndAbstract)."""
+    qvars = set(qvars)
+    if not qvars:
+        return u & v
+    if backend_name(bdd) == "cudd":
+        import dd.cudd as mod
+
+        return mod.and_exists(u, v, qvars)
+    return bdd.exist(qvars, u & v)
+
+
+def node_count(bdd: BDDManager) -> int:
+    """Live nodes in the manager (for statistics)."""
+    return len(bdd)  # type: ignore[arg-type]
+
+
+def peak_nodes(bdd: BDDManager) -> int | None:
+    """Peak node count of the manager, where the backend reports it (CUDD), else ``None``."""
+    if backend_name(bdd) == "cudd":
+        import warnings
+
+        with warnings.catch_warnings():  # dd warns about a unit change of 'mem'
+            warnings.simplefilter("ignore")
+            stats = bdd.statistics()  # type: ignore[attr-defined]
+        return int(stats.get("peak_live_nodes") or stats.get("peak_nodes") or 0)
+    return None

@@ -1,0 +1,168 @@
+"""GR(1) games by the three nested fixpoints.
+
+The winning region of ``/\\_i GF J^e_i -> /\\_j GF J^s_j`` is
+
+    nu Z. /\\_j mu Y. \\/_i nu X. cpre((J^s_j & Z') | Y' | (!J^e_i & X'))
+
+(Piterman, Pnueli & Sa'ar 2006; Bloem et al., "Synthesis of Reactive(1)
+Designs", JCSS 2012, Sect. 4), written over transitions as slugs does so that
+goals may mention primed variables. Heuristics (Firman, Maoz & Ringert 2020):
+
+- *sequential Z update and early fixpoint detection*: ``Z`` is replaced by each
+  ``Y_j`` as soon as it is computed, and the outer loop stops as soon as ``m``
+  consecutive goals leave ``Z`` unchanged (no full confirming round);
+- *fixpoint recycling*: every inner ``X`` greatest fixpoint starts from its
+  value in the previous outer iteration (memoised per goal, ``Y`` index and
+  assumption) instead of from ``Z``, which is sound because ``Z`` and the ``Y``
+  iterates only shrink from one outer iteration to the next;
+- *early unrealizability detection* (optional): the outer loop stops as soon
+  as ``Z`` violates the initial condition;
+- *simultaneous conjunction and abstraction* with partitioned relations, and
+  the per-``Y``-iteration term ``\\E y'. sys_trans & (goal | Y')`` computed once
+  and shared by all ``X`` iterations.
+
+The ``Y``/``X`` layers of the final iteration are kept: they are what
+:mod:`mbds_formal.games.strategy` builds the strategy from.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from mbds_formal.games.arena import GR1Game
+from mbds_formal.symbolic.backend import BDDNode, peak_nodes
+from mbds_formal.symbolic.context import StateBDD
+
+__all__ = ["GR1Result", "solve_gr1", "Layer"]
+
+
+@dataclass
+class Layer:
+    """One ``Y`` iterate of goal ``j``: the ``Y`` value it started from and the ``X`` per assumption."""
+
+    y: StateBDD
+    xs: list[StateBDD]
+
+
+@dataclass
+class GR1Result:
+    """The outcome of :func:`solve_gr1`.
+
+    Attributes:
+        game: the game solved.
+        winning: the winning region (exact when ``complete``).
+        realizable: the verdict under the game's initial-state quantification.
+        complete: ``False`` when early unrealizability detection stopped the
+            outer fixpoint before convergence (``winning`` is then a superset).
+        layers: per goal ``j`` the ``Y`` layers of the final iteration.
+        stats: iteration counts, seconds, peak BDD nodes.
+    """
+
+    game: GR1Game
+    winning: StateBDD
+    realizable: bool
+    complete: bool
+    layers: list[list[Layer]] = field(default_factory=list)
+    stats: dict[str, float | int | None] = field(default_factory=dict)
+
+
+def solve_gr1(
+    game: GR1Game,
+    *,
+    recycle: bool = True,
+    early_unrealizable: bool = False,
+    reorder: str = "never",
+) -> GR1Result:
+    """Solve a GR(1) game: winning region, verdict, and the layers a strategy needs.
+
+    Args:
+        game: the arena.
+        recycle: start inner fixpoints from their memoised previous values.
+        early_unrealizable: stop as soon as the initial condition fails (the
+            winning region is then not exact; ``complete`` is ``False``).
+        reorder: ``"never"``, ``"first"`` (dynamic reordering during the first
+            outer iteration only) or ``"always"``.
+    """
+    t0 = time.perf_counter()
+    bdd, ctx = game.bdd, game.ctx
+    if reorder in ("first", "always"):
+        bdd.configure(reordering=True)
+    inv = game.state_invariant
+    goals, assums = game.goals, game.assumptions
+    not_assums = [~a for a in assums]
+    m = len(goals)
+    z = inv
+    memo: dict[tuple[int, int, int], StateBDD] = {}
+    last_r: dict[int, int] = {}
+    layers: list[list[Layer]] = [[] for _ in range(m)]
+    unchanged = 0
+    j = 0
+    n_goal_passes = 0
+    n_x_iters = 0
+    complete = True
+    while unchanged < m:
+        zp = ctx.prime(z)
+        live = goals[j] & zp
+        y = bdd.false
+        r = 0
+        lay: list[Layer] = []
+        while True:
+            start = live | ctx.prime(y) if y != bdd.false else live
+            a = game.sys_rel.and_exists(start) if not game.moore else None
+            ynew = y
+            xs: list[StateBDD] = []
+            for i, nj in enumerate(not_assums):
+                if recycle and j in last_r:
+                    x = z & memo[(j, min(r, last_r[j]), i)]
+                else:
+                    x = z
+                while True:
+                    n_x_iters += 1
+                    x_next = _x_step(game, a, start, nj, x) & z
+                    if x_next == x:
+                        break
+                    x = x_next
+                xs.append(x)
+                ynew = ynew | x
+            lay.append(Layer(y, xs))
+            if ynew == y:
+                break
+            y = ynew
+            r += 1
+        layers[j] = lay
+        for rr, layer in enumerate(lay):
+            for i, x in enumerate(layer.xs):
+                memo[(j, rr, i)] = x
+        last_r[j] = len(lay) - 1
+        n_goal_passes += 1
+        if y == z:
+            unchanged += 1
+        else:
+            unchanged = 0
+            z = y
+            if early_unrealizable and not game.initial_ok(z):
+                complete = False
+                break
+        if reorder == "first" and n_goal_passes == m:
+            bdd.configure(reordering=False)
+        j = (j + 1) % m
+    if reorder != "never":
+        bdd.configure(reordering=False)
+    realizable = game.initial_ok(z) if complete else False
+    stats: dict[str, float | int | None] = {
+        "seconds": time.perf_counter() - t0,
+        "goal_passes": n_goal_passes,
+        "x_iterations": n_x_iters,
+        "peak_nodes": peak_nodes(bdd),
+    }
+    return GR1Result(game, z, realizable, complete, layers, stats)
+
+
+def _x_step(game: GR1Game, a: BDDNode | None, start: BDDNode, not_j: BDDNode, x: StateBDD) -> StateBDD:
+    """One application of the X-operator: ``cpre(start | (!J^e_i & X'))``."""
+    ctx = game.ctx
+    if a is None:  # Moore: no sharing of the start term
+        return game.cpre(start | (not_j & ctx.prime(x)))
+    b = game.sys_rel.and_exists(not_j & ctx.prime(x))
+    return game.state_invariant & ~game.env_rel.and_exists(~(a | b))

@@ -1,0 +1,140 @@
+"""The .slugsin reader and writer: the shared corpus, malformed inputs, round trips."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mbds_formal.errors import FormatError
+from mbds_formal.games.arena import build_game
+from mbds_formal.games.gr1 import solve_gr1
+from mbds_formal.games.slugs import parse_slugsin, read_slugsin, write_slugsin
+from mbds_formal.games.strategy import check_strategy, extract_strategy
+from tests.games.gamegen import game_specs
+
+from .conftest import BACKENDS, shared_gr1_dir
+
+CORPUS = sorted(shared_gr1_dir().glob("*.slugsin"))
+SMALL = ["jcss12_2", "genbuf_5", "synt15_5"]
+
+needs_corpus = pytest.mark.skipif(not CORPUS, reason="../shared/data/gr1 not present")
+
+
+@needs_corpus
+@pytest.mark.parametrize("path", CORPUS, ids=lambda p: p.stem)
+def test_corpus_parses(path):
+    game = read_slugsin(path)
+    assert game.env_vars and game.sys_vars
+    assert game.sys_justice
+
+
+@needs_corpus
+@pytest.mark.parametrize(
+    "name, backend",
+    [(n, "cudd") for n in SMALL]
+    + [("genbuf_2", "autoref")]
+    + [pytest.param(n, "autoref", marks=pytest.mark.slow) for n in SMALL],
+)
+def test_small_corpus_realizable(name, backend):
+    if backend not in BACKENDS:
+        pytest.skip(f"{backend} not available")
+    game = read_slugsin(shared_gr1_dir() / f"{name}.slugsin", backend)
+    res = solve_gr1(game, reorder="first" if backend == "cudd" else "never")
+    assert res.realizable
+    assert res.complete
+
+
+@needs_corpus
+def test_jcss12_2_strategy_is_winning():
+    game = read_slugsin(shared_gr1_dir() / "jcss12_2.slugsin")
+    res = solve_gr1(game, reorder="first")
+    strat = extract_strategy(res)
+    # the closed loop explores every allowed output: keep the check bounded
+    assert check_strategy(strat, max_nodes=200_000) == []
+
+
+BASIC = """\
+# a toggle: the system copies the input, and must see both values infinitely often
+[INPUT]
+a
+
+[OUTPUT]
+b
+
+[ENV_INIT]
+! a
+
+[SYS_INIT]
+! b
+
+[SYS_TRANS]
+| & a' b' & ! a' ! b'
+
+[ENV_LIVENESS]
+a
+! a
+
+[SYS_LIVENESS]
+b
+$ 2 ! b ? 0
+"""
+
+
+def test_basic(backend):
+    game = parse_slugsin(BASIC, backend)
+    assert game.env_vars == ["a"] and game.sys_vars == ["b"]
+    assert len(game.sys_justice) == 2 and len(game.env_justice) == 2
+    res = solve_gr1(game)
+    assert res.realizable
+    assert check_strategy(extract_strategy(res)) == []
+
+
+@pytest.mark.parametrize(
+    "text, line, col, msg",
+    [
+        ("[INPUT]\na\n[FOO]\n", 3, 1, "unknown section"),
+        ("a\n", 1, 1, "before the first section"),
+        ("[INPUT]\na\n[ENV_INIT]\n& a\n", 4, 4, "premature end"),
+        ("[INPUT]\na\n[ENV_INIT]\n  & a a a\n", 4, 9, "stray token"),
+        ("[INPUT]\na\n[ENV_INIT]\n| a zz\n", 4, 5, "unknown variable zz"),
+        ("[INPUT]\na\n[OUTPUT]\nb\n[ENV_TRANS]\nb'\n", 6, 1, "may not appear in \\[ENV_TRANS\\]"),
+        ("[INPUT]\na\n[SYS_INIT]\na'\n", 4, 1, "may not appear"),
+        ("[INPUT]\na\n[ENV_INIT]\n$ 2 a ? 2\n", 4, 9, "back-reference"),
+        ("[INPUT]\na\n[ENV_INIT]\n? 0\n", 4, 1, "outside"),
+        ("[INPUT]\na\n[ENV_INIT]\n$ x a\n", 4, 3, "positive integer"),
+        ("[INPUT]\na\na\n", 3, 1, "declared twice"),
+    ],
+)
+def test_malformed(text, line, col, msg):
+    with pytest.raises(FormatError, match=msg) as e:
+        parse_slugsin(text, filename="bad.slugsin")
+    assert (e.value.file, e.value.line, e.value.column) == ("bad.slugsin", line, col)
+    assert str(e.value).startswith(f"bad.slugsin:{line}:{col}: ")
+
+
+def test_read_error_has_path(tmp_path):
+    p = tmp_path / "x.slugsin"
+    p.write_text("[INPUT]\n! !\n")
+    with pytest.raises(FormatError) as e:
+        read_slugsin(p)
+    assert e.value.file == str(p)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@given(game_specs(moore=False), st.sampled_from(BACKENDS))
+def test_write_read_roundtrip(spec, backend):
+    """Writing a game and reading it back gives the same winning region and verdict."""
+    spec.init = "forall_exists"
+    game = build_game(spec, backend)
+    again = parse_slugsin(write_slugsin(game), backend)
+    r1, r2 = solve_gr1(game), solve_gr1(again)
+    assert r1.realizable == r2.realizable
+    care = set(game.ctx.bits())
+
+    def cubes(g, u):
+        return {tuple(sorted(a.items())) for a in g.bdd.pick_iter(u, care_vars=care)}
+
+    # the re-read game knows only bits, not domains: compare on valid states
+    valid = cubes(game, game.state_invariant)
+    assert cubes(game, r1.winning) == cubes(again, r2.winning) & valid
