@@ -20,7 +20,7 @@ from mbds_formal.errors import MbdsError
 
 __all__ = ["main", "COMMANDS"]
 
-COMMANDS = ("compile", "solve", "bench")
+COMMANDS = ("compile", "solve", "synth", "inspect", "check", "bench")
 """Sub-command modules under :mod:`mbds_formal.commands`, in help order."""
 
 

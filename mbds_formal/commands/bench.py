@@ -41,7 +41,24 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     pg.add_argument(
         "--write", metavar="FILE", help="replace the GR(1) section of FILE with the table"
     )
+    ps = bsub.add_parser("shields", help="k-step shields: query, recompute, scaling per scheme")
+    ps.add_argument("--size", type=int, default=30, help="side of the generated map")
+    ps.add_argument(
+        "--agents", default="4,8,16,32,64", help="comma-separated agent counts of the scaling run"
+    )
+    ps.add_argument("--k", type=int, default=3, help="look-ahead of the scaling run")
+    ps.add_argument("--steps", type=int, default=20, help="steps per scaling run")
+    ps.add_argument("--timeout", type=float, default=60.0, help="seconds per run")
+    ps.add_argument("--seed", type=int, default=0)
+    ps.add_argument("--write", metavar="FILE", help="replace the shields section of FILE")
     return p
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise MbdsError(f"--agents {text!r}: give comma-separated integers, e.g. 4,8,16") from None
 
 
 def replace_section(path: str, title: str, body: str) -> None:
@@ -70,6 +87,18 @@ def run(args: argparse.Namespace) -> int:
             raise MbdsError(f"{args.dir}: not a folder of .slugsin files")
         table = bg.main(args.dir, only=args.only, timeout=args.timeout, omega=not args.no_omega)
         title = "GR(1) games"
+    elif args.bench == "shields":
+        from mbds_formal.bench import shields as bs
+
+        table = bs.main(
+            size=args.size,
+            agents=_ints(args.agents),
+            k=args.k,
+            steps=args.steps,
+            timeout=args.timeout,
+            seed=args.seed,
+        )
+        title = "Shields"
     else:  # pragma: no cover - argparse enforces the choice
         raise MbdsError(f"unknown benchmark {args.bench!r}")
     print(table)

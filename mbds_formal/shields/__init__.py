@@ -2,15 +2,33 @@
 
 from mbds_formal.shields.centralized import CentralizedShielding
 from mbds_formal.shields.check import Shielding, TraceStep, check_shielding
+from mbds_formal.shields.dynamic import (
+    DynamicShielding,
+    GroupShield,
+    GroupShieldFactory,
+    LocalGridAbstraction,
+    cluster_agents,
+)
+from mbds_formal.shields.factored import FactoredShielding
+from mbds_formal.shields.files import MealyMachine, ShieldFile, verify_machine
 from mbds_formal.shields.kstep import KStepShield, ShieldGame, nearest, spec_invariants
 
 __all__ = [
     "CentralizedShielding",
+    "DynamicShielding",
+    "FactoredShielding",
+    "GroupShield",
+    "GroupShieldFactory",
     "KStepShield",
+    "LocalGridAbstraction",
+    "MealyMachine",
+    "ShieldFile",
     "ShieldGame",
     "Shielding",
     "TraceStep",
     "check_shielding",
+    "cluster_agents",
     "nearest",
     "spec_invariants",
+    "verify_machine",
 ]

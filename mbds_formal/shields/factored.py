@@ -1,0 +1,259 @@
+"""Factored shielding (ElSayed-Aly et al., AAMAS 2021): fixed regions, nothing across borders.
+
+The map is padded with obstacle rows and columns to multiples of 3 and cut into
+3 x 3 regions (``region_size``). Each region has one shield, handling the agents
+currently inside it (at most ``capacity = 2``); it knows nothing about agents
+outside. The padding cells are obstacles, so no agent ever stands on them and
+the padding changes nothing but the region count (ISR 12, MIT 18, Pentagon 12,
+SUNY 32).
+
+A region's shield is a k-step shield for its handled agents (synthesized on the
+cells they can reach, see :mod:`mbds_formal.shields.dynamic`), rebuilt when the
+set of handled agents changes, when it expires (``k`` steps) or when the state
+leaves it. A step is decided in two phases:
+
+1. **Leaving (source region R).** R's shield picks, for its agents, the safe joint
+   action nearest to their proposal among the joint actions ``b`` that are safe
+   for R *and stay safe for R whichever of b's border crossings are refused* (the
+   refused agents stay in place): R cannot know what its neighbours will answer.
+2. **Entering (target region R').** The crossings of phase 1 are then decided
+   in agent order by the region they enter, which considers only its own agents
+   (their current cells and their phase-1 targets) and the crossings it has
+   already granted. A crossing of an agent into cell ``c`` is granted iff
+
+   - R' handles fewer than ``capacity`` agents, counting those it granted this
+     step (an agent entering a full region is stopped);
+   - no agent of R' stands on ``c`` now (even one about to leave: R' does not
+     know whether its own leaving agents will be let in elsewhere);
+   - no agent of R' moves to ``c``, and no crossing granted this step goes to ``c``.
+
+   A refused crossing becomes *stay*. This is the conservative "waiting at the
+   border": an agent following another across a border waits one step, although
+   the joint move is safe.
+
+Why it is safe: every agent ends in its own region (it stayed or moved inside)
+or in a granted cell of the region it entered. Two agents of one region are kept
+apart by that region's shield for every pattern of refusals (phase 1); a granted
+cell is free of the target's agents now and next step and of other granted
+agents (phase 2); a swap across a border would need a granted cell occupied now.
+Hence, unlike dynamic shielding, a safe proposal may be changed: the property
+that holds is "a proposal that is safe and crosses no border passes unchanged".
+"""
+
+from __future__ import annotations
+
+import itertools
+
+from mbds_formal.envs.abstraction import Group, JointAction, State
+from mbds_formal.envs.gridworld import STAY, GridworldAbstraction
+from mbds_formal.errors import ShieldError
+from mbds_formal.shields.dynamic import GroupShield, GroupShieldFactory
+from mbds_formal.shields.kstep import nearest
+from mbds_formal.symbolic.backend import BackendName
+
+__all__ = ["FactoredShielding"]
+
+Region = int
+
+
+class FactoredShielding:
+    """One shield per fixed ``region_size`` x ``region_size`` region (module docstring).
+
+    Args:
+        abstraction: a gridworld (states are over all agents).
+        k: look-ahead horizon of the region shields (>= 1).
+        region_size: side of a region (3 in the baseline).
+        capacity: agents a region handles at most (2 in the baseline).
+        terminal: the region shields' terminal condition.
+        cache: reuse region shields by relative configuration.
+        backend: BDD backend.
+
+    Attributes:
+        padded_rows, padded_cols: the map size padded to multiples of ``region_size``.
+        n_regions: how many regions.
+        shields: ``region -> (handled agents, GroupShield, t)`` for non-empty regions.
+        recomputes: region shields built; interventions: actions replaced;
+        refused_entries: crossings refused in phase 2 (border waiting).
+
+    Raises:
+        ShieldError: not a gridworld, ``k < 1``, ``region_size < 1``, ``capacity < 1``.
+    """
+
+    def __init__(
+        self,
+        abstraction: GridworldAbstraction,
+        k: int,
+        *,
+        region_size: int = 3,
+        capacity: int = 2,
+        terminal: bool = False,
+        cache: bool = True,
+        backend: BackendName | None = None,
+    ) -> None:
+        if not isinstance(abstraction, GridworldAbstraction):
+            raise ShieldError("factored shielding needs a GridworldAbstraction")
+        if k < 1:
+            raise ShieldError(f"the look-ahead k must be >= 1, not {k}")
+        if region_size < 1 or capacity < 1:
+            raise ShieldError(f"region size {region_size} and capacity {capacity} must be >= 1")
+        self.abstraction = abstraction
+        self.k = k
+        self.region_size = region_size
+        self.capacity = capacity
+        self.terminal = terminal
+        g = abstraction.grid
+        self.padded_rows = -(-g.rows // region_size) * region_size
+        self.padded_cols = -(-g.cols // region_size) * region_size
+        self._region_cols = self.padded_cols // region_size
+        self.n_regions = (self.padded_rows // region_size) * self._region_cols
+        self.factory = GroupShieldFactory(
+            abstraction, k, terminal=terminal, cache=cache, backend=backend
+        )
+        self.shields: dict[Region, tuple[Group, GroupShield, int]] = {}
+        self.recomputes = self.interventions = self.refused_entries = 0
+
+    def region(self, cell: int) -> Region:
+        """The region of a cell index."""
+        r, c = self.abstraction.cell_of(cell)
+        return (r // self.region_size) * self._region_cols + c // self.region_size
+
+    def counters(self) -> dict[str, int]:
+        """Recomputes, cache hits, refused entries and interventions so far."""
+        return {
+            "recomputes": self.recomputes,
+            "cache_hits": self.factory.cache_hits,
+            "synthesized": self.factory.synthesized,
+            "refused_entries": self.refused_entries,
+            "interventions": self.interventions,
+        }
+
+    # ------------------------------------------------------------ shields
+    def _cells(self, state: State) -> list[int]:
+        if len(state) != self.abstraction.n_agents:
+            raise ShieldError(
+                f"a state of {len(state)} agents for {self.abstraction.n_agents} agents"
+            )
+        return [int(s[0]) for s in state]
+
+    def _handled(self, cells: list[int]) -> dict[Region, Group]:
+        out: dict[Region, list[int]] = {}
+        for i, c in enumerate(cells):
+            out.setdefault(self.region(c), []).append(i)
+        for reg, agents in out.items():
+            if len(agents) > self.capacity:
+                raise ShieldError(
+                    f"region {reg} holds agents {agents}: more than {self.capacity} "
+                    "(factored shielding needs at most that many per region)"
+                )
+        return {reg: tuple(a) for reg, a in out.items()}
+
+    def _reconstruct(self, cells: list[int]) -> dict[Region, Group]:
+        handled = self._handled(cells)
+        new: dict[Region, tuple[Group, GroupShield, int]] = {}
+        for reg, group in sorted(handled.items()):
+            mine = [cells[i] for i in group]
+            hit = self.shields.get(reg)
+            if hit is not None:
+                g, gs, t = hit
+                if g == group and t < self.k and gs.covers(self.abstraction, t, mine):
+                    new[reg] = hit
+                    continue
+            new[reg] = (group, self.factory.build(group, mine), 0)
+            self.recomputes += 1
+        self.shields = new
+        return handled
+
+    def reset(self, state: State) -> None:
+        """Start an episode in ``state``.
+
+        Raises:
+            ShieldError: the state is unsafe or a region holds more than ``capacity`` agents.
+        """
+        state = tuple(state)
+        if not self.abstraction.is_safe(state):
+            raise ShieldError(f"initial state {state} is not safe")
+        self.shields = {}
+        self._reconstruct(self._cells(state))
+
+    # ------------------------------------------------------------ one step
+    def _leaving(self, reg: Region, group: Group, cells: list[int], ok: frozenset) -> list:
+        """Phase 1: the joint actions of ``ok`` that stay in ``ok`` for every refusal pattern."""
+        ab = self.abstraction
+        out = []
+        for b in ok:
+            crossing = [
+                n
+                for n, (i, a) in enumerate(zip(group, b, strict=True))
+                if self.region(ab.move(cells[i], a)) != reg
+            ]
+            robust = True
+            for size in range(1, len(crossing) + 1):
+                for refused in itertools.combinations(crossing, size):
+                    c = list(b)
+                    for n in refused:
+                        c[n] = STAY
+                    if tuple(c) not in ok:
+                        robust = False
+                        break
+                if not robust:
+                    break
+            if robust:
+                out.append(b)
+        return out
+
+    def step(self, state: State, proposed: JointAction) -> tuple[JointAction, tuple[bool, ...]]:
+        """The executed joint action and the per-agent "replaced" flags (module docstring).
+
+        Raises:
+            ShieldError: malformed input, or a region shield has no safe joint action.
+        """
+        ab = self.abstraction
+        cells = self._cells(tuple(state))
+        proposed = tuple(proposed)
+        if len(proposed) != len(cells):
+            raise ShieldError(f"a joint action of {len(proposed)} actions for {len(cells)} agents")
+        handled = self._reconstruct(cells)
+        out = list(proposed)
+        # phase 1: every region decides for its own agents
+        for reg, (group, gs, t) in self.shields.items():
+            ok = gs.allowed(ab, t, [cells[i] for i in group])
+            prop = tuple(proposed[i] for i in group)
+            robust = self._leaving(reg, group, cells, ok)
+            if not robust:
+                raise ShieldError(f"no safe joint action for region {reg} (agents {group})")
+            choice = prop if prop in robust else nearest(prop, robust, gs.shield.game.ranks)
+            for i, a in zip(group, choice, strict=True):
+                out[i] = a
+        # phase 2: the entered regions decide the crossings, in agent order
+        granted: dict[Region, set[int]] = {}
+        for i in range(len(cells)):
+            tgt = ab.move(cells[i], out[i])
+            reg = self.region(tgt)
+            if reg == self.region(cells[i]):
+                continue
+            own = handled.get(reg, ())
+            now = {cells[j] for j in own}
+            moving_to = {
+                ab.move(cells[j], out[j])
+                for j in own
+                if self.region(ab.move(cells[j], out[j])) == reg
+            }
+            got = granted.setdefault(reg, set())
+            if len(own) + len(got) < self.capacity and tgt not in now | moving_to | got:
+                got.add(tgt)
+            else:
+                out[i] = STAY
+                self.refused_entries += 1
+        self.shields = {reg: (g, gs, t + 1) for reg, (g, gs, t) in self.shields.items()}
+        flags = tuple(p != a for p, a in zip(proposed, out, strict=True))
+        self.interventions += sum(flags)
+        return tuple(out), flags
+
+    # the closed-loop checker branches on the manager's state through these
+    def snapshot(self) -> tuple:
+        """The region shields and their ages (hashable)."""
+        return tuple(sorted(self.shields.items()))
+
+    def restore(self, snap: tuple) -> None:
+        """Go back to a :meth:`snapshot`."""
+        self.shields = dict(snap)
