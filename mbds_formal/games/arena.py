@@ -73,7 +73,10 @@ class GR1Game:
         if set(self.env_vars) & set(self.sys_vars):
             raise GameError("a variable cannot belong to both players")
         x, y = set(ctx.bits(self.env_vars)), set(ctx.bits(self.sys_vars))
-        xp, yp = set(ctx.bits(self.env_vars, primed=True)), set(ctx.bits(self.sys_vars, primed=True))
+        xp, yp = (
+            set(ctx.bits(self.env_vars, primed=True)),
+            set(ctx.bits(self.sys_vars, primed=True)),
+        )
         allbits = x | y | xp | yp
         checks: list[tuple[str, BDDNode, set[str]]] = [
             ("env_init", self.env_init, x | y),

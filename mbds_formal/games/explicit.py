@@ -97,7 +97,9 @@ def _term(t: Term, cur: Valuation, nxt: Valuation, primed: bool) -> Value:
     raise GameError(f"not a term: {t!r}")
 
 
-def eval_formula(f: Formula, cur: Valuation, nxt: Valuation | None = None, primed: bool = False) -> bool:
+def eval_formula(
+    f: Formula, cur: Valuation, nxt: Valuation | None = None, primed: bool = False
+) -> bool:
     """Truth value of a propositional formula over atoms at a state (and next state)."""
     nxt = nxt or {}
     if isinstance(f, Const):
@@ -188,7 +190,9 @@ def explicit_game(spec: GameSpec) -> ExplicitGame:
     for s in states:
         cur = val(s)
         env_moves[s] = [
-            xs for xs in xs_all if all(eval_formula(f, cur, part(env_idx, xs)) for f in spec.env_trans)
+            xs
+            for xs in xs_all
+            if all(eval_formula(f, cur, part(env_idx, xs)) for f in spec.env_trans)
         ]
         for xs in xs_all:  # all inputs: Moore games need sys moves for every input
             nx_ = part(env_idx, xs)
@@ -363,7 +367,7 @@ def explicit_gr1(g: ExplicitGame) -> set[State]:
 
 
 def explicit_safety(g: ExplicitGame, safe: Iterable[State] | None = None) -> set[State]:
-    """States from which the system can stay in ``safe`` forever (complement of an env attractor)."""
+    """States from which the system can stay in ``safe`` forever (complement of an attractor)."""
     safe_set = set(g.states) if safe is None else set(safe)
     G, start = _parity_game(g, counters=False, safe=safe_set)
     lose = _attr(G, set(G.nodes), {ENV_WIN}, 1)
@@ -371,7 +375,10 @@ def explicit_safety(g: ExplicitGame, safe: Iterable[State] | None = None) -> set
 
 
 def explicit_bounded_safety(
-    g: ExplicitGame, k: int, safe: Iterable[State] | None = None, terminal: Iterable[State] | None = None
+    g: ExplicitGame,
+    k: int,
+    safe: Iterable[State] | None = None,
+    terminal: Iterable[State] | None = None,
 ) -> list[set[State]]:
     """Layers ``W_0 .. W_k`` by backward induction over the game tree (see ``bounded_safety``)."""
     safe_set = set(g.states) if safe is None else set(safe)
@@ -384,12 +391,14 @@ def explicit_bounded_safety(
         for s in safe_set:
             if not g.moore:
                 ok = all(
-                    any(g.join(xs, ys) in prev for ys in g.sys_moves[(s, xs)]) for xs in g.env_moves[s]
+                    any(g.join(xs, ys) in prev for ys in g.sys_moves[(s, xs)])
+                    for xs in g.env_moves[s]
                 )
             else:
                 ok = any(
                     all(
-                        ys in g.sys_moves[(s, xs)] and g.join(xs, ys) in prev for xs in g.env_moves[s]
+                        ys in g.sys_moves[(s, xs)] and g.join(xs, ys) in prev
+                        for xs in g.env_moves[s]
                     )
                     for ys in outs
                 )

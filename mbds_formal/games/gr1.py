@@ -31,7 +31,7 @@ import time
 from dataclasses import dataclass, field
 
 from mbds_formal.games.arena import GR1Game
-from mbds_formal.symbolic.backend import BDDNode, peak_nodes
+from mbds_formal.symbolic.backend import BDDNode, backend_name, peak_nodes
 from mbds_formal.symbolic.context import StateBDD
 
 __all__ = ["GR1Result", "solve_gr1", "Layer"]
@@ -39,7 +39,7 @@ __all__ = ["GR1Result", "solve_gr1", "Layer"]
 
 @dataclass
 class Layer:
-    """One ``Y`` iterate of goal ``j``: the ``Y`` value it started from and the ``X`` per assumption."""
+    """One ``Y`` iterate of goal ``j``: the ``Y`` it started from and the ``X`` per assumption."""
 
     y: StateBDD
     xs: list[StateBDD]
@@ -72,7 +72,7 @@ def solve_gr1(
     *,
     recycle: bool = True,
     early_unrealizable: bool = False,
-    reorder: str = "never",
+    reorder: str = "auto",
 ) -> GR1Result:
     """Solve a GR(1) game: winning region, verdict, and the layers a strategy needs.
 
@@ -82,16 +82,24 @@ def solve_gr1(
         early_unrealizable: stop as soon as the initial condition fails (the
             winning region is then not exact; ``complete`` is ``False``).
         reorder: ``"never"``, ``"first"`` (dynamic reordering during the first
-            outer iteration only) or ``"always"``.
+            outer iteration only), ``"always"``, or ``"auto"``: ``"first"`` on
+            dd.cudd, ``"never"`` on dd.autoref (which cannot reorder dynamically).
     """
     t0 = time.perf_counter()
     bdd, ctx = game.bdd, game.ctx
+    if reorder == "auto":
+        reorder = "first" if backend_name(bdd) == "cudd" else "never"
     if reorder in ("first", "always"):
         bdd.configure(reordering=True)
     inv = game.state_invariant
     goals, assums = game.goals, game.assumptions
     not_assums = [~a for a in assums]
     m = len(goals)
+    # With goals and assumptions over current states only, cpre distributes into
+    # X = nu X. (goal & cpre(Z)) | cpre(Y) | (!J & cpre(X)) (the JTLV / omega form):
+    # smaller operands per step, same winning region and usable layers.
+    nxt = set(ctx.bits(game.env_vars + game.sys_vars, primed=True))
+    state_goals = not game.moore and not any(set(bdd.support(u)) & nxt for u in [*goals, *assums])
     z = inv
     memo: dict[tuple[int, int, int], StateBDD] = {}
     last_r: dict[int, int] = {}
@@ -104,12 +112,18 @@ def solve_gr1(
     while unchanged < m:
         zp = ctx.prime(z)
         live = goals[j] & zp
+        if state_goals:
+            live_s = goals[j] & game.cpre(zp)
         y = bdd.false
         r = 0
         lay: list[Layer] = []
         while True:
             start = live | ctx.prime(y) if y != bdd.false else live
-            a = game.sys_rel.and_exists(start) if not game.moore else None
+            if state_goals:
+                start_s = live_s | game.cpre(ctx.prime(y)) if y != bdd.false else live_s
+                a = None
+            else:
+                a = game.sys_rel.and_exists(start) if not game.moore else None
             ynew = y
             xs: list[StateBDD] = []
             for i, nj in enumerate(not_assums):
@@ -119,7 +133,10 @@ def solve_gr1(
                     x = z
                 while True:
                     n_x_iters += 1
-                    x_next = _x_step(game, a, start, nj, x) & z
+                    if state_goals:
+                        x_next = (start_s | (nj & game.cpre(ctx.prime(x)))) & z
+                    else:
+                        x_next = _x_step(game, a, start, nj, x) & z
                     if x_next == x:
                         break
                     x = x_next
@@ -159,7 +176,9 @@ def solve_gr1(
     return GR1Result(game, z, realizable, complete, layers, stats)
 
 
-def _x_step(game: GR1Game, a: BDDNode | None, start: BDDNode, not_j: BDDNode, x: StateBDD) -> StateBDD:
+def _x_step(
+    game: GR1Game, a: BDDNode | None, start: BDDNode, not_j: BDDNode, x: StateBDD
+) -> StateBDD:
     """One application of the X-operator: ``cpre(start | (!J^e_i & X'))``."""
     ctx = game.ctx
     if a is None:  # Moore: no sharing of the start term

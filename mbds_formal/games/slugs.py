@@ -109,17 +109,29 @@ def parse_slugsin(
             continue
         if section is None:
             raise FormatError(
-                "text before the first section header", file=filename, line=lineno, column=col, source=raw
+                "text before the first section header",
+                file=filename,
+                line=lineno,
+                column=col,
+                source=raw,
             )
         if section in ("[INPUT]", "[OUTPUT]"):
             name = line
             if any(c.isspace() for c in name) or name.endswith("'") or name in "!&|^$?01":
                 raise FormatError(
-                    f"invalid variable name {name!r}", file=filename, line=lineno, column=col, source=raw
+                    f"invalid variable name {name!r}",
+                    file=filename,
+                    line=lineno,
+                    column=col,
+                    source=raw,
                 )
             if name in seen:
                 raise FormatError(
-                    f"variable {name} declared twice", file=filename, line=lineno, column=col, source=raw
+                    f"variable {name} declared twice",
+                    file=filename,
+                    line=lineno,
+                    column=col,
+                    source=raw,
                 )
             seen.add(name)
             (inputs if section == "[INPUT]" else outputs).append(name)
@@ -274,7 +286,9 @@ def _parse_formula(
                 elif top[1] == "&":
                     value = args[0] & args[1]
                 elif top[1] == "&&":
-                    value = _Conj([w for a in args for w in (a.parts if isinstance(a, _Conj) else [a])])
+                    value = _Conj(
+                        [w for a in args for w in (a.parts if isinstance(a, _Conj) else [a])]
+                    )
                 elif top[1] == "|":
                     value = args[0] | args[1]
                 else:
@@ -307,7 +321,7 @@ class _Conj:
 
 
 def bdd_to_slugs(ctx: SymbolicContext, u: BDDNode, *, rename: dict[str, str] | None = None) -> str:
-    """A prefix formula for ``u`` with one memory buffer entry per BDD node (size linear in the BDD)."""
+    """A prefix formula for ``u``: one memory buffer entry per BDD node (linear in the BDD)."""
     bdd = ctx.bdd
     if u == bdd.true:
         return "1"

@@ -121,7 +121,9 @@ class SymbolicContext:
         reordering: bool = False,
         bdd: BDDManager | None = None,
     ) -> None:
-        self.bdd: BDDManager = bdd if bdd is not None else new_manager(backend, reordering=reordering)
+        self.bdd: BDDManager = (
+            bdd if bdd is not None else new_manager(backend, reordering=reordering)
+        )
         self.vars: dict[str, FDVar] = {}
         self._bit_owner: dict[str, str] = {}
         self._inv: dict[tuple[str, bool], BDDNode] = {}
@@ -146,7 +148,9 @@ class SymbolicContext:
         pbits = tuple(b + "'" for b in bits)
         for b in bits + pbits:
             if b in self._bit_owner:
-                raise GameError(f"bit name {b} of {name} clashes with variable {self._bit_owner[b]}")
+                raise GameError(
+                    f"bit name {b} of {name} clashes with variable {self._bit_owner[b]}"
+                )
         for b, pb in zip(bits, pbits, strict=True):
             self.bdd.declare(b, pb)
             self._bit_owner[b] = name
@@ -337,7 +341,9 @@ class SymbolicContext:
                 return bdd.apply("<->", a, b)
             if f.op == "xor":
                 return bdd.apply("xor", a, b)
-            raise GameError(f"temporal operator {f.op} in a state or transition formula", **_where(f))
+            raise GameError(
+                f"temporal operator {f.op} in a state or transition formula", **_where(f)
+            )
         if isinstance(f, UnOp) and f.op == "X":
             if primed:
                 raise GameError("nested X: only one step of look-ahead is allowed", **_where(f))

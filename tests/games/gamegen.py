@@ -5,7 +5,19 @@ from __future__ import annotations
 from hypothesis import strategies as st
 
 from mbds_formal.games.arena import GameSpec
-from mbds_formal.ltl.ast import AP, Arith, BinOp, BoolDomain, Cmp, Const, Int, IntRange, Not, UnOp, Var
+from mbds_formal.ltl.ast import (
+    AP,
+    Arith,
+    BinOp,
+    BoolDomain,
+    Cmp,
+    Const,
+    Int,
+    IntRange,
+    Not,
+    UnOp,
+    Var,
+)
 
 __all__ = ["game_specs"]
 
@@ -31,7 +43,7 @@ def _atoms(variables, allow_next_env: bool, allow_next_sys: bool):
             else:
                 term = st.one_of(
                     st.just(Var(nm)),
-                    st.builds(lambda c: Arith("+", Var(nm), Int(c)), st.integers(-1, 1)),
+                    st.builds(lambda c, nm=nm: Arith("+", Var(nm), Int(c)), st.integers(-1, 1)),
                 )
                 parts.append(
                     st.builds(

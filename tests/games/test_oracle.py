@@ -69,7 +69,12 @@ def test_early_unrealizable_keeps_verdict(spec, backend):
 
 
 @SETTINGS
-@given(game_specs(moore=None, liveness=False), st.sampled_from(BACKENDS), st.integers(0, 4), st.booleans())
+@given(
+    game_specs(moore=None, liveness=False),
+    st.sampled_from(BACKENDS),
+    st.integers(0, 4),
+    st.booleans(),
+)
 def test_safety_and_bounded_safety_match_explicit(spec, backend, k, with_terminal):
     game = build_game(spec, backend)
     eg = explicit_game(spec)

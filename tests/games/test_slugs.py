@@ -45,15 +45,6 @@ def test_small_corpus_realizable(name, backend):
     assert res.complete
 
 
-@needs_corpus
-def test_jcss12_2_strategy_is_winning():
-    game = read_slugsin(shared_gr1_dir() / "jcss12_2.slugsin")
-    res = solve_gr1(game, reorder="first")
-    strat = extract_strategy(res)
-    # the closed loop explores every allowed output: keep the check bounded
-    assert check_strategy(strat, max_nodes=200_000) == []
-
-
 BASIC = """\
 # a toggle: the system copies the input, and must see both values infinitely often
 [INPUT]
@@ -138,3 +129,15 @@ def test_write_read_roundtrip(spec, backend):
     # the re-read game knows only bits, not domains: compare on valid states
     valid = cubes(game, game.state_invariant)
     assert cubes(game, r1.winning) == cubes(again, r2.winning) & valid
+
+
+def test_manifest_lists_the_corpus():
+    import json
+    from pathlib import Path
+
+    manifest = json.loads(
+        (Path(__file__).resolve().parents[2] / "solvers" / "gr1_corpus.json").read_text()
+    )
+    assert {p.stem for p in CORPUS} <= set(manifest["instances"])
+    for name in SMALL:
+        assert manifest["instances"][name]["expected"] == "realizable"

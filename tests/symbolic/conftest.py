@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import pytest
 
 from mbds_formal.symbolic.backend import available_backends
@@ -13,5 +12,3 @@ BACKENDS = available_backends()
 @pytest.fixture(params=BACKENDS)
 def backend(request):
     return request.param
-
-

@@ -76,7 +76,9 @@ def test_compile_matches_python(backend):
     got = {(v["b"], v["x"], v["c"], v["y"]) for v in ctx.valuations(u, ["b", "x", "c", "y"])}
     want = {
         (b, x, c, y)
-        for b, x, c, y in itertools.product([False, True], range(5), ["RED", "GREEN", "BLUE"], range(-2, 2))
+        for b, x, c, y in itertools.product(
+            [False, True], range(5), ["RED", "GREEN", "BLUE"], range(-2, 2)
+        )
         if x + y <= 2 and (b or c == "GREEN")
     }
     assert got == want
@@ -136,7 +138,9 @@ def test_partitioned_image_equals_monolithic(pairs):
             ctx.declare(n, IntRange(0, 4))
         parts = []
         for a, b in pairs:
-            parts.append(ctx.compile(BinOp("|", Cmp("!=", Var("p"), Int(a)), Cmp("=", Var("q'"), Int(b)))))
+            parts.append(
+                ctx.compile(BinOp("|", Cmp("!=", Var("p"), Int(a)), Cmp("=", Var("q'"), Int(b))))
+            )
             parts.append(ctx.compile(Cmp("<=", Var("r'"), Arith("+", Var("q"), Int(a - b)))))
         qv = ctx.bits(["q", "r"], primed=True)
         rel = PartitionedRelation(ctx.bdd, parts, qv, max_nodes=0)

@@ -1,0 +1,270 @@
+"""``mbds bench gr1 DIR``: our GR(1) engine against omega 0.4.0 (and slugs) on .slugsin files.
+
+Every (instance, tool) pair runs in its own subprocess, one at a time, under a
+timeout, so that the BDD managers do not share memory and a blow-up of one tool
+cannot stall the run. Measured: the verdict, seconds to compute the winning
+set (parsing excluded; omega's ``solve_streett_game`` + ``is_realizable``),
+seconds to build the symbolic strategy (our :func:`extract_strategy`; omega's
+``make_streett_transducer``), and CUDD's peak live node count.
+
+The omega adapter reads the file with our reader into omega's own BDD manager
+(the variable names are the slugs names) and fills in a
+``omega.symbolic.temporal.Automaton`` with slugs' semantics: Mealy
+(``moore=False``), ``qinit = '\\A \\E'``, and ``plus_one=False`` (the
+environment's action as a plain assumption, as slugs does).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["run_gr1_bench", "format_gr1_markdown", "main"]
+
+TOOLS = ("ours", "omega", "slugs")
+
+
+def _natural(p: Path) -> tuple:
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.stem))
+
+
+def run_gr1_bench(
+    dir: str | Path,
+    *,
+    omega: bool = True,
+    slugs: bool = True,
+    timeout: float = 120.0,
+    only: str | None = None,
+    strategy: bool = True,
+) -> list[dict]:
+    """Solve every ``*.slugsin`` in ``dir`` with each tool; one row per instance.
+
+    Row keys: ``instance``; per tool ``T`` in ``ours, omega, slugs``:
+    ``T_verdict`` (``realizable``, ``unrealizable``, ``timeout``, ``error``,
+    ``absent``, ``skipped``), ``T_win_s``, ``T_strategy_s``, ``T_peak_nodes``.
+    """
+    files = sorted(Path(dir).glob("*.slugsin"), key=_natural)
+    if only:
+        rx = re.compile(only)
+        files = [f for f in files if rx.search(f.stem)]
+    slugs_bin = shutil.which("slugs") if slugs else None
+    rows = []
+    for f in files:
+        row: dict = {"instance": f.stem}
+        row.update(_prefix("ours", _run_worker("ours", f, timeout, strategy)))
+        if omega:
+            row.update(_prefix("omega", _run_worker("omega", f, timeout, strategy)))
+        else:
+            row["omega_verdict"] = "skipped"
+        if slugs_bin:
+            row.update(_prefix("slugs", _run_slugs(slugs_bin, f, timeout)))
+        else:
+            row["slugs_verdict"] = "absent" if slugs else "skipped"
+        rows.append(row)
+    return rows
+
+
+def _prefix(tool: str, d: dict) -> dict:
+    return {f"{tool}_{k}": v for k, v in d.items()}
+
+
+def _run_worker(tool: str, path: Path, timeout: float, strategy: bool) -> dict:
+    cmd = [sys.executable, "-m", "mbds_formal.bench.gr1", tool, str(path)]
+    if not strategy:
+        cmd.append("--no-strategy")
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+    except subprocess.TimeoutExpired as e:
+        # the worker prints the winning-set figures before it builds the strategy
+        partial = e.stdout.decode() if isinstance(e.stdout, bytes) else (e.stdout or "")
+        done = [ln for ln in partial.splitlines() if ln.startswith("{")]
+        if done:
+            row = json.loads(done[-1])
+            row["strategy_s"] = "timeout"
+            return row
+        return {"verdict": "timeout", "win_s": None}
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+    if out.returncode != 0 or not lines:
+        err = (out.stderr.strip().splitlines() or ["?"])[-1]
+        return {"verdict": "error", "error": err[:200]}
+    return json.loads(lines[-1])
+
+
+def _run_slugs(binary: str, path: Path, timeout: float) -> dict:
+    t0 = time.perf_counter()
+    try:
+        out = subprocess.run(
+            [binary, str(path)], capture_output=True, text=True, timeout=timeout, check=False
+        )
+    except subprocess.TimeoutExpired:
+        return {"verdict": "timeout"}
+    secs = time.perf_counter() - t0
+    text = out.stdout + out.stderr
+    if "Specification is realizable" in text:
+        return {"verdict": "realizable", "win_s": secs}
+    if "Specification is unrealizable" in text:
+        return {"verdict": "unrealizable", "win_s": secs}
+    return {"verdict": "error"}
+
+
+# ---------------------------------------------------------------- workers
+
+
+def _partial(verdict: str, win_s: float, peak: int | None) -> None:
+    print(json.dumps({"verdict": verdict, "win_s": win_s, "peak_nodes": peak}), flush=True)
+
+
+def _worker_ours(path: str, strategy: bool) -> dict:
+    from mbds_formal.games.gr1 import solve_gr1
+    from mbds_formal.games.slugs import read_slugsin
+    from mbds_formal.games.strategy import extract_strategy
+    from mbds_formal.symbolic.backend import peak_nodes
+
+    game = read_slugsin(path, "cudd")
+    t0 = time.perf_counter()
+    res = solve_gr1(game, early_unrealizable=False)
+    win_s = time.perf_counter() - t0
+    verdict = "realizable" if res.realizable else "unrealizable"
+    _partial(verdict, win_s, peak_nodes(game.bdd))
+    strat_s = None
+    if strategy and res.realizable:
+        t1 = time.perf_counter()
+        extract_strategy(res)
+        strat_s = time.perf_counter() - t1
+    return {
+        "verdict": "realizable" if res.realizable else "unrealizable",
+        "win_s": win_s,
+        "strategy_s": strat_s,
+        "peak_nodes": peak_nodes(game.bdd),
+    }
+
+
+def _worker_omega(path: str, strategy: bool) -> dict:
+    import io
+    from contextlib import redirect_stdout
+
+    from omega.games import gr1 as ogr1
+    from omega.symbolic import temporal as trl
+
+    from mbds_formal.games.slugs import read_slugsin
+    from mbds_formal.symbolic.backend import peak_nodes
+    from mbds_formal.symbolic.context import SymbolicContext
+
+    names = []
+    section = None
+    for raw in Path(path).read_text().splitlines():
+        line = raw.strip()
+        if line.startswith("["):
+            section = line
+        elif line and not line.startswith("#") and section in ("[INPUT]", "[OUTPUT]"):
+            names.append((line, section))
+    aut = trl.Automaton()
+    aut.declare_variables(**{n: "bool" for n, _ in names})
+    aut.varlist["env"] = [n for n, s in names if s == "[INPUT]"]
+    aut.varlist["sys"] = [n for n, s in names if s == "[OUTPUT]"]
+    ctx = SymbolicContext(bdd=aut.bdd)
+    game = read_slugsin(path, ctx=ctx)
+    bdd = aut.bdd
+    env_action, sys_action = bdd.true, bdd.true
+    for u in game.env_trans:
+        env_action &= u
+    for u in game.sys_trans:
+        sys_action &= u
+    aut.init["env"] = game.env_init
+    aut.init["sys"] = game.sys_init
+    aut.action["env"] = env_action
+    aut.action["sys"] = sys_action
+    aut.win["<>[]"] = [~u for u in game.assumptions]
+    aut.win["[]<>"] = list(game.goals)
+    aut.qinit = r"\A \E"
+    aut.moore = False
+    aut.plus_one = False
+    t0 = time.perf_counter()
+    with redirect_stdout(io.StringIO()):
+        z, yij, xijk = ogr1.solve_streett_game(aut)
+        ok = ogr1.is_realizable(z, aut)
+    win_s = time.perf_counter() - t0
+    _partial("realizable" if ok else "unrealizable", win_s, peak_nodes(bdd))
+    strat_s = None
+    if strategy and ok:
+        t1 = time.perf_counter()
+        with redirect_stdout(io.StringIO()):
+            ogr1.make_streett_transducer(z, yij, xijk, aut)
+        strat_s = time.perf_counter() - t1
+    return {
+        "verdict": "realizable" if ok else "unrealizable",
+        "win_s": win_s,
+        "strategy_s": strat_s,
+        "peak_nodes": peak_nodes(bdd),
+    }
+
+
+# ---------------------------------------------------------------- table
+
+
+def _num(x: float | int | str | None, digits: int = 2) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, str):
+        return x
+    if isinstance(x, int):
+        return str(x)
+    return f"{x:.{digits}f}"
+
+
+def format_gr1_markdown(rows: list[dict]) -> str:
+    """The rows as a Markdown table (plus the speed-up of our winning set over omega's)."""
+    head = (
+        "| instance | ours | omega | slugs | ours win s | omega win s | speed-up | slugs win s "
+        "| ours strategy s | omega strategy s | ours peak nodes | omega peak nodes |\n"
+        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"
+    )
+    out = [head]
+    for r in rows:
+        ow, mw = r.get("ours_win_s"), r.get("omega_win_s")
+        speed = f"{mw / ow:.1f}x" if ow and mw else "–"
+        out.append(
+            f"| {r['instance']} | {r.get('ours_verdict', '–')} | {r.get('omega_verdict', '–')} "
+            f"| {r.get('slugs_verdict', '–')} | {_num(ow)} | {_num(mw)} | {speed} "
+            f"| {_num(r.get('slugs_win_s'))} | {_num(r.get('ours_strategy_s'))} "
+            f"| {_num(r.get('omega_strategy_s'))} | {_num(r.get('ours_peak_nodes'))} "
+            f"| {_num(r.get('omega_peak_nodes'))} |"
+        )
+    agree = all(
+        r.get("ours_verdict") == r.get("omega_verdict")
+        for r in rows
+        if r.get("omega_verdict") in ("realizable", "unrealizable")
+    )
+    out.append("")
+    out.append(
+        "Verdicts agree with omega on every instance both finished."
+        if agree
+        else "**Verdicts disagree with omega on some instance.**"
+    )
+    return "\n".join(out) + "\n"
+
+
+def main(
+    dir: str | Path,
+    *,
+    only: str | None = None,
+    timeout: float = 120.0,
+    omega: bool = True,
+    slugs: bool = True,
+) -> str:
+    """Run the benchmark and return the Markdown table (what ``mbds bench gr1`` prints)."""
+    return format_gr1_markdown(
+        run_gr1_bench(dir, omega=omega, slugs=slugs, timeout=timeout, only=only)
+    )
+
+
+if __name__ == "__main__":  # the per-instance worker: python -m mbds_formal.bench.gr1 TOOL FILE
+    tool, file = sys.argv[1], sys.argv[2]
+    strat = "--no-strategy" not in sys.argv
+    fn = {"ours": _worker_ours, "omega": _worker_omega}[tool]
+    print(json.dumps(fn(file, strat)))
