@@ -14,6 +14,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from mbds_formal import __version__
 from mbds_formal.errors import MbdsError
@@ -25,7 +26,7 @@ COMMANDS = ("compile", "solve", "synth", "inspect", "check", "bench")
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2, like every other error
+    def error(self, message: str) -> NoReturn:  # one line, exit 2, like every other error
         self.exit(2, f"mbds: error: {message}\n")
 
 

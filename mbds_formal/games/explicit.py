@@ -263,7 +263,7 @@ def _zielonka(g: nx.DiGraph, nodes: set) -> tuple[set, set]:
     a = _attr(g, nodes, top, player)
     w = _zielonka(g, nodes - a)
     if not w[1 - player]:
-        res = [set(), set()]
+        res: list[set] = [set(), set()]
         res[player] = set(nodes)
         return res[0], res[1]
     b = _attr(g, nodes, w[1 - player], 1 - player)

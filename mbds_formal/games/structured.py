@@ -108,7 +108,7 @@ class _Parser:
         while self.peek() in ops:
             op, col = self.take()
             rhs = self._binary(ops, sub, right) if right else sub()
-            lhs = BinOp({"^": "xor"}.get(op, op), lhs, rhs, self.pos(col))
+            lhs = BinOp({"^": "xor"}.get(op, op), lhs, rhs, self.pos(col))  # type: ignore[arg-type]
             if right:
                 break
         return lhs

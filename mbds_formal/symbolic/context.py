@@ -17,7 +17,7 @@ from __future__ import annotations
 import operator
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
-from typing import Literal, TypeAlias
+from typing import Any, Literal, TypeAlias
 
 from mbds_formal.errors import GameError
 from mbds_formal.ltl.ast import (
@@ -414,7 +414,7 @@ class SymbolicContext:
         return u
 
 
-def _where(node: object) -> dict[str, object]:
+def _where(node: object) -> dict[str, Any]:
     pos = getattr(node, "pos", None)
     if pos is None:
         return {}
