@@ -120,7 +120,9 @@ def solve_gr1(
         while True:
             start = live | ctx.prime(y) if y != bdd.false else live
             if state_goals:
-                start_s = live_s | game.cpre(ctx.prime(y)) if y != bdd.false else live_s
+                # cpre(false) is not empty where the environment has no legal move,
+                # so it is computed even while y is still false
+                start_s = live_s | game.cpre(ctx.prime(y))
                 a = None
             else:
                 a = game.sys_rel.and_exists(start) if not game.moore else None

@@ -179,16 +179,37 @@ def _build(ctx, filename, inputs, outputs, ins, outs, lines, init, moore) -> GR1
             else:
                 parsed[sec].extend(parts)
 
+    return game_from_sections(ctx, inputs, outputs, parsed, moore=moore, init=init)
+
+
+def game_from_sections(
+    ctx: SymbolicContext,
+    inputs: list[str],
+    outputs: list[str],
+    sections: dict[str, list[BDDNode]],
+    *,
+    moore: bool,
+    init: InitMode,
+) -> GR1Game:
+    """The game of slugs-style sections: init lines conjoined, trans lines kept as parts."""
+    bdd = ctx.bdd
+
+    def conj(us: Iterable[BDDNode]) -> BDDNode:
+        u = bdd.true
+        for v in us:
+            u &= v
+        return u
+
     return GR1Game(
         ctx,
         inputs,
         outputs,
-        env_init=conj(parsed["[ENV_INIT]"]),
-        sys_init=conj(parsed["[SYS_INIT]"]),
-        env_trans=parsed["[ENV_TRANS]"],
-        sys_trans=parsed["[SYS_TRANS]"],
-        env_justice=parsed["[ENV_LIVENESS]"],
-        sys_justice=parsed["[SYS_LIVENESS]"],
+        env_init=conj(sections["[ENV_INIT]"]),
+        sys_init=conj(sections["[SYS_INIT]"]),
+        env_trans=sections["[ENV_TRANS]"],
+        sys_trans=sections["[SYS_TRANS]"],
+        env_justice=sections["[ENV_LIVENESS]"],
+        sys_justice=sections["[SYS_LIVENESS]"],
         moore=moore,
         init=init,
     )

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from mbds_formal.errors import FormatError, GameError
 from mbds_formal.games.arena import GR1Game, InitMode
+from mbds_formal.games.slugs import game_from_sections
 from mbds_formal.ltl.ast import (
     AP,
     Arith,
@@ -237,27 +238,7 @@ def parse_structuredslugs(
                 source=raw,
             ) from None
         out[section].append(u)
-    bdd = ctx.bdd
-
-    def conj(us: list) -> object:
-        r = bdd.true
-        for u in us:
-            r &= u
-        return r
-
     try:
-        return GR1Game(
-            ctx,
-            env,
-            sys_,
-            env_init=conj(out["[ENV_INIT]"]),
-            sys_init=conj(out["[SYS_INIT]"]),
-            env_trans=out["[ENV_TRANS]"],
-            sys_trans=out["[SYS_TRANS]"],
-            env_justice=out["[ENV_LIVENESS]"],
-            sys_justice=out["[SYS_LIVENESS]"],
-            moore=moore,
-            init=init,
-        )
+        return game_from_sections(ctx, env, sys_, out, moore=moore, init=init)
     except GameError as e:
         raise FormatError(f"{e.message}", file=filename) from None

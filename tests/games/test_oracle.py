@@ -7,10 +7,11 @@ parity-game reduction solved with Zielonka's algorithm.
 
 from __future__ import annotations
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mbds_formal.games.arena import build_game
+from mbds_formal.games.arena import GameSpec, build_game
 from mbds_formal.games.explicit import (
     eval_formula,
     explicit_attractor,
@@ -23,7 +24,7 @@ from mbds_formal.games.explicit import (
 from mbds_formal.games.gr1 import solve_gr1
 from mbds_formal.games.safety import attractor, bounded_safety, safety_winning
 from mbds_formal.games.strategy import check_strategy, enumerate_strategy, extract_strategy
-from mbds_formal.ltl.ast import Cmp, Int, Var
+from mbds_formal.ltl.ast import AP, BoolDomain, Cmp, Const, Int, IntRange, Not, Var
 from tests.games.gamegen import game_specs
 
 from .conftest import BACKENDS
@@ -108,3 +109,33 @@ def test_attractor_matches_explicit(spec, backend):
     assert states(game, attractor(game, ~target), names) == explicit_attractor(
         eg, set(eg.states) - etarget
     )
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("goal", [Const(False), Not(Cmp("=", Var("n"), Var("n")))])
+@pytest.mark.parametrize("recycle", [True, False])
+def test_env_deadlock_with_unreachable_goal(backend, goal, recycle):
+    """Regression (found by Hypothesis): where the environment has no legal move the
+    system wins, even when its goal is empty, because cpre(false) is not empty."""
+    spec = GameSpec(
+        variables=[
+            ("e", BoolDomain(), "env"),
+            ("n", IntRange(0, 2), "env"),
+            ("s", BoolDomain(), "sys"),
+            ("k", IntRange(0, 4), "sys"),
+        ],
+        env_init=AP("e"),
+        sys_init=AP("e"),
+        env_trans=[AP("e")],  # the environment must keep e true; from e = false it cannot move
+        sys_trans=[],
+        env_justice=[],
+        sys_justice=[goal],
+        moore=False,
+        init="forall_exists",
+    )
+    game = build_game(spec, backend)
+    res = solve_gr1(game, recycle=recycle)
+    want = explicit_gr1(explicit_game(spec))
+    assert len(want) == 30  # the e = false states
+    assert states(game, res.winning, [n for n, _, _ in spec.variables]) == want
+    assert not res.realizable
