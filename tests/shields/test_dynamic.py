@@ -188,7 +188,7 @@ def test_swap_is_refused_by_the_local_shield():
 
 def test_bdd_decide_equals_nearest_over_enumeration(monkeypatch):
     """Large groups decide by testing candidates against the BDD: same answer as ``nearest``."""
-    import mbds_formal.shields.dynamic as dyn
+    import mbds_formal.shields.local as dyn
 
     grid = parse_map("grid\n.....\n.#...\n.....\n")
     base = GridworldAbstraction(grid, 3)
