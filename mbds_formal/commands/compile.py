@@ -1,8 +1,10 @@
 """``mbds compile``: LTL safety formulas and spec files to minimal safety automata.
 
 Spot-like flags: ``-f FORMULA`` (repeatable), ``-F FILE`` (a spec file,
-repeatable; positional files too), ``-H/--hoa`` (default), ``-d/--dot``,
-``--json``, ``-o OUT``, ``--stats`` (states, edges and time per formula).
+repeatable; positional files too), ``-A FILE`` (an automaton in HOA, e.g.
+made by Spot or Owl, or our JSON: read, minimised, written again),
+``-H/--hoa`` (default), ``-d/--dot``, ``--json``, ``-o OUT``, ``--stats``
+(states, edges and time per formula).
 Each guarantee of a spec file is compiled on its own (as Spot compiles each
 line of ``-F``); ``--conj`` compiles the conjunction of a file's guarantees
 into one automaton, which is what a shield monitors.
@@ -14,6 +16,7 @@ import argparse
 import time
 from dataclasses import dataclass
 
+from mbds_formal.automata.safety import SafetyAutomaton
 from mbds_formal.commands.common import write_output
 from mbds_formal.errors import SpecError
 from mbds_formal.ltl.ast import BinOp, Formula
@@ -62,6 +65,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--backend", choices=["builtin", "spot"], default="builtin", help="LTL translator"
     )
+    p.add_argument(
+        "-A",
+        "--automaton",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="an automaton to read (HOA, e.g. from Spot or Owl, or our JSON), minimise and "
+        "write in the chosen format (repeatable)",
+    )
     return p
 
 
@@ -91,9 +103,20 @@ def collect_jobs(args: argparse.Namespace) -> list[Job]:
         else:
             for k, g in enumerate(guarantees):
                 jobs.append(Job(path, g.name or f"g{k}", g.formula, domains))
-    if not jobs:
-        raise SpecError("nothing to compile: give -f FORMULA or -F FILE")
+    if not jobs and not args.automaton:
+        raise SpecError("nothing to compile: give -f FORMULA, -F FILE or -A AUTOMATON")
     return jobs
+
+
+def read_automaton(path: str) -> SafetyAutomaton:
+    """An automaton file (HOA v1, or our JSON when it starts with ``{``), minimised."""
+    from mbds_formal.automata import from_json, minimize, read_hoa
+
+    with open(path, encoding="utf-8") as fh:
+        text = fh.read()
+    if text.lstrip().startswith("{"):
+        return minimize(from_json(text, file=path))
+    return minimize(read_hoa(text, file=path))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -105,15 +128,21 @@ def run(args: argparse.Namespace) -> int:
     fmt = args.fmt or "hoa"
     pieces: list[str] = []
     rows: list[tuple[str, str, int, int, float]] = []
+    results: list[tuple[str, str, SafetyAutomaton, float]] = []
     for job in jobs:
         t0 = time.perf_counter()
         care = care_set(atoms(job.formula), job.domains) if job.domains else None
         aut = translate(job.formula, backend=args.backend, care=care)
-        dt = time.perf_counter() - t0
-        rows.append((job.origin, job.name, aut.num_states, aut.num_edges, dt))
+        results.append((job.origin, job.name, aut, time.perf_counter() - t0))
+    for path in args.automaton:
+        t0 = time.perf_counter()
+        aut = read_automaton(path)
+        results.append((path, aut.name or "aut", aut, time.perf_counter() - t0))
+    for origin, jname, aut, dt in results:
+        rows.append((origin, jname, aut.num_states, aut.num_edges, dt))
         if args.stats:
             continue
-        name = f"{job.origin}:{job.name}" if job.origin != "-f" else None
+        name = f"{origin}:{jname}" if origin != "-f" else None
         if fmt == "hoa":
             pieces.append(to_hoa(aut, name=name))
         elif fmt == "dot":

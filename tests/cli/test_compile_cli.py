@@ -103,3 +103,32 @@ def test_console_script_entry_point():
     )
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+
+
+def test_automaton_in_hoa_and_json(capsys, tmp_path):
+    hoa, js = tmp_path / "a.hoa", tmp_path / "a.json"
+    assert run(capsys, "compile", "-f", "G(a -> X b)", "-o", str(hoa))[0] == 0
+    assert run(capsys, "compile", "-f", "G(a -> X b)", "--json", "-o", str(js))[0] == 0
+    for path in (hoa, js):
+        code, out, err = run(capsys, "compile", "-A", str(path), "--stats")
+        assert code == 0, err
+        assert out.splitlines()[1].split()[-3:-1] == ["3", "5"]
+    # a monitor written by hand, with a redundant state: read and minimised
+    hand = tmp_path / "hand.hoa"
+    hand.write_text(
+        'HOA: v1\nStates: 2\nStart: 0\nAP: 1 "a"\nacc-name: all\nAcceptance: 0 t\n'
+        "--BODY--\nState: 0\n[0] 1\nState: 1\n[0] 0\n--END--\n"
+    )
+    code, out, _ = run(capsys, "compile", "-A", str(hand), "--stats")
+    assert code == 0 and out.splitlines()[1].split()[-3] == "2"  # G a: one live state + sink
+
+
+def test_malformed_automaton_is_one_positioned_line(capsys, tmp_path):
+    bad = tmp_path / "bad.hoa"
+    bad.write_text(
+        'HOA: v1\nStates: 1\nStart: 0\nAP: 1 "a"\nAcceptance: 0 t\n'
+        "--BODY--\nState: 0\n[0 1] 0\n--END--\n"
+    )
+    code, out, err = run(capsys, "compile", "-A", str(bad))
+    assert code == 2 and out == ""
+    assert err.startswith(f"mbds: {bad}:8:4:") and len(err.strip().splitlines()) == 1
