@@ -59,6 +59,7 @@ __all__ = [
     "all_agents",
     "project",
     "joint_actions",
+    "declare_group",
 ]
 
 AgentId: TypeAlias = int
@@ -172,6 +173,17 @@ class FiniteAbstraction(Protocol):
 
 
 # ---------------------------------------------------------------- helpers
+
+
+def declare_group(
+    abstraction: FiniteAbstraction, ctx: SymbolicContext, group: Group | None = None
+) -> None:
+    """Declare the state and action variables of ``group`` (all agents) not yet in ``ctx``."""
+    agents = all_agents(abstraction) if group is None else tuple(group)
+    for i in agents:
+        for name, dom in [*abstraction.state_variables(i), abstraction.action_variable(i)]:
+            if name not in ctx.vars:
+                ctx.declare(name, dom)
 
 
 def all_agents(abstraction: FiniteAbstraction) -> Group:

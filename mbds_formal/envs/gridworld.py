@@ -29,6 +29,7 @@ from mbds_formal.envs.abstraction import (
     Proposition,
     State,
     VariableDecl,
+    declare_group,
 )
 from mbds_formal.envs.gridmap import Cell, GridMap
 from mbds_formal.errors import ShieldError
@@ -190,10 +191,7 @@ class GridworldAbstraction:
 
     # ------------------------------------------------------------ symbolic view
     def declare(self, ctx: SymbolicContext, group: Group | None = None) -> None:
-        for i in self._group(group):
-            for name, dom in [*self.state_variables(i), self.action_variable(i)]:
-                if name not in ctx.vars:
-                    ctx.declare(name, dom)
+        declare_group(self, ctx, group)
 
     def transition_relation(
         self, ctx: SymbolicContext, group: Group | None = None

@@ -25,7 +25,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from mbds_formal.envs.abstraction import Group, JointAction, Proposition, State
+from mbds_formal.envs.abstraction import Group, JointAction, Proposition, State, declare_group
 from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, UP, GridworldAbstraction
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.ast import IntRange
@@ -156,10 +156,7 @@ class LocalGridAbstraction:
 
     # ------------------------------------------------------------ symbolic view
     def declare(self, ctx: SymbolicContext, group: Group | None = None) -> None:
-        for i in self._group(group):
-            for name, dom in [*self.state_variables(i), self.action_variable(i)]:
-                if name not in ctx.vars:
-                    ctx.declare(name, dom)
+        declare_group(self, ctx, group)
 
     def transition_relation(
         self, ctx: SymbolicContext, group: Group | None = None

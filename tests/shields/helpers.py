@@ -6,9 +6,11 @@ import itertools
 from collections.abc import Callable
 
 from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, invariant
 
 from mbds_formal.envs.abstraction import FiniteAbstraction, Group, JointAction, State
 from mbds_formal.envs.gridmap import GridMap
+from mbds_formal.envs.gridworld import GridworldAbstraction
 from mbds_formal.games.explicit import ExplicitGame
 from mbds_formal.ltl.ast import IntRange
 
@@ -167,3 +169,50 @@ def explicit_shield_game(
     )
     safe = {g for g in gstates if is_safe(g[:n]) and not g[2 * n]}
     return game, safe
+
+
+# ---------------------------------------------------------------- shield state machines
+
+
+def one_step_safe(ab, state, action) -> bool:
+    """The explicit criterion: in the gridworld every safe state can be held forever (all
+    stay), so a joint action is winning iff its successor and its transition are safe."""
+    return all(
+        ab.is_safe(t) and ab.is_safe_transition(state, action, t)
+        for t in ab.successors(state, action)
+    )
+
+
+class ShieldMachine(RuleBasedStateMachine):
+    """What the shield state machines share: a random world, a checked step, safety.
+
+    Subclasses draw the world with :meth:`draw_world`, build ``self.shield``, and in
+    their rule call :meth:`checked_step`, add their own properties, then :meth:`advance`.
+    """
+
+    def draw_world(self, data) -> int:
+        """Draw map, agents and starts into ``self.ab`` / ``self.state``; returns ``k``."""
+        grid = data.draw(small_maps(), label="map")
+        n = data.draw(st.integers(2, 3), label="agents")
+        self.ab = GridworldAbstraction(grid, n)
+        self.state = self.ab.state_of_cells(data.draw(starts(grid, n), label="starts"))
+        return data.draw(st.integers(1, 3), label="k")
+
+    def checked_step(self, data) -> tuple[tuple, tuple, tuple]:
+        """One shield step on an arbitrary proposal, with properties (3) and (1) checked."""
+        n = self.ab.n_agents
+        proposal = tuple(data.draw(st.lists(st.integers(0, 4), min_size=n, max_size=n)))
+        # (3) a safe action always exists: step never raises
+        out, flags = self.shield.step(self.state, proposal)
+        assert flags == tuple(p != a for p, a in zip(proposal, out, strict=True)), (out, flags)
+        # (1) the executed joint action never collides, swaps or enters an obstacle
+        assert one_step_safe(self.ab, self.state, out), (self.state, proposal, out)
+        return proposal, out, flags
+
+    def advance(self, out) -> None:
+        (self.state,) = self.ab.successors(self.state, out)
+
+    @invariant()
+    def state_is_safe(self):
+        if hasattr(self, "ab"):
+            assert self.ab.is_safe(self.state), self.state

@@ -7,46 +7,26 @@ import itertools
 
 from hypothesis import settings
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
+from hypothesis.stateful import initialize, rule
 
 from mbds_formal.envs.abstraction import joint_actions
 from mbds_formal.envs.gridmap import parse_map
 from mbds_formal.envs.gridworld import GridworldAbstraction
 from mbds_formal.shields.centralized import CentralizedShielding
 from mbds_formal.shields.check import check_shielding
-from tests.shields.helpers import small_maps, starts
+from tests.shields.helpers import ShieldMachine, one_step_safe
 
 
-def one_step_safe(ab, state, action) -> bool:
-    """The explicit criterion: in the gridworld every safe state can be held forever (all
-    stay), so a joint action is winning iff its successor and its transition are safe."""
-    return all(
-        ab.is_safe(t) and ab.is_safe_transition(state, action, t)
-        for t in ab.successors(state, action)
-    )
-
-
-class CentralizedMachine(RuleBasedStateMachine):
+class CentralizedMachine(ShieldMachine):
     @initialize(data=st.data())
     def setup(self, data):
-        grid = data.draw(small_maps(), label="map")
-        n = data.draw(st.integers(2, 3), label="agents")
-        self.ab = GridworldAbstraction(grid, n)
-        self.state = self.ab.state_of_cells(data.draw(starts(grid, n), label="starts"))
-        k = data.draw(st.integers(1, 3), label="k")
+        k = self.draw_world(data)
         self.shield = CentralizedShielding(self.ab, k, terminal=data.draw(st.booleans()))
         self.shield.reset(self.state)
-        self.executed = None
 
     @rule(data=st.data())
     def propose(self, data):
-        n = self.ab.n_agents
-        proposal = tuple(data.draw(st.lists(st.integers(0, 4), min_size=n, max_size=n)))
-        # (3) a safe action always exists: step never raises
-        out, flags = self.shield.step(self.state, proposal)
-        assert flags == tuple(p != a for p, a in zip(proposal, out, strict=True)), (out, flags)
-        # (1) the executed joint action never produces a collision, swap or obstacle visit
-        assert one_step_safe(self.ab, self.state, out), (self.state, proposal, out)
+        proposal, out, flags = self.checked_step(data)
         # (2) a safe proposal passes unchanged
         if one_step_safe(self.ab, self.state, proposal):
             assert out == proposal, (self.state, proposal, out)
@@ -57,12 +37,7 @@ class CentralizedMachine(RuleBasedStateMachine):
                 if one_step_safe(self.ab, self.state, b)
             )
             assert sum(flags) == fewest, (self.state, proposal, out)
-        (self.state,) = self.ab.successors(self.state, out)
-
-    @invariant()
-    def state_is_safe(self):
-        if hasattr(self, "ab"):
-            assert self.ab.is_safe(self.state), self.state
+        self.advance(out)
 
 
 TestCentralizedMachine = CentralizedMachine.TestCase

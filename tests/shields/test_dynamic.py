@@ -8,7 +8,7 @@ import itertools
 import pytest
 from hypothesis import settings
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
+from hypothesis.stateful import initialize, rule
 
 from mbds_formal.envs.abstraction import joint_actions
 from mbds_formal.envs.gridmap import parse_map
@@ -17,31 +17,25 @@ from mbds_formal.errors import ShieldError
 from mbds_formal.shields.check import check_shielding
 from mbds_formal.shields.dynamic import DynamicShielding, LocalGridAbstraction, cluster_agents
 from mbds_formal.shields.kstep import ShieldGame
-from tests.shields.helpers import explicit_shield_game, small_maps, starts
-from tests.shields.test_centralized import one_step_safe
+from tests.shields.helpers import (
+    ShieldMachine,
+    explicit_shield_game,
+    one_step_safe,
+)
 
 
-class DynamicMachine(RuleBasedStateMachine):
+class DynamicMachine(ShieldMachine):
     @initialize(data=st.data())
     def setup(self, data):
-        grid = data.draw(small_maps(), label="map")
-        n = data.draw(st.integers(2, 3), label="agents")
-        self.ab = GridworldAbstraction(grid, n)
-        self.state = self.ab.state_of_cells(data.draw(starts(grid, n), label="starts"))
-        k = data.draw(st.integers(1, 3), label="k")
+        k = self.draw_world(data)
         radius = data.draw(st.sampled_from([None, 2, 3]), label="radius")
         self.shield = DynamicShielding(self.ab, k, radius=radius, terminal=data.draw(st.booleans()))
         self.shield.reset(self.state)
 
     @rule(data=st.data())
     def propose(self, data):
+        proposal, out, _flags = self.checked_step(data)
         n = self.ab.n_agents
-        proposal = tuple(data.draw(st.lists(st.integers(0, 4), min_size=n, max_size=n)))
-        # (3) a safe action always exists: step never raises
-        out, flags = self.shield.step(self.state, proposal)
-        assert flags == tuple(p != a for p, a in zip(proposal, out, strict=True)), (out, flags)
-        # (1) the executed joint action never collides, swaps or enters an obstacle
-        assert one_step_safe(self.ab, self.state, out), (self.state, proposal, out)
         # (2) a safe proposal passes unchanged (groups are far enough apart for one step)
         if one_step_safe(self.ab, self.state, proposal):
             assert out == proposal, (self.state, proposal, out)
@@ -49,12 +43,7 @@ class DynamicMachine(RuleBasedStateMachine):
         groups = [g for g, _left in self.shield.shield_set()]
         assert sorted(a for g in groups for a in g) == list(range(n)), groups
         assert all(left >= 0 for _g, left in self.shield.shield_set())
-        (self.state,) = self.ab.successors(self.state, out)
-
-    @invariant()
-    def state_is_safe(self):
-        if hasattr(self, "ab"):
-            assert self.ab.is_safe(self.state), self.state
+        self.advance(out)
 
 
 TestDynamicMachine = DynamicMachine.TestCase

@@ -8,7 +8,7 @@ import itertools
 import pytest
 from hypothesis import assume, settings
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
+from hypothesis.stateful import initialize, rule
 
 from mbds_formal.envs.gridmap import load_map, parse_map
 from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, GridworldAbstraction
@@ -17,8 +17,7 @@ from mbds_formal.shields.centralized import CentralizedShielding
 from mbds_formal.shields.check import check_shielding
 from mbds_formal.shields.dynamic import DynamicShielding
 from mbds_formal.shields.factored import FactoredShielding
-from tests.shields.helpers import small_maps, starts
-from tests.shields.test_centralized import one_step_safe
+from tests.shields.helpers import ShieldMachine, one_step_safe
 
 
 def _fits(sh: FactoredShielding, state) -> bool:
@@ -26,27 +25,17 @@ def _fits(sh: FactoredShielding, state) -> bool:
     return all(regions.count(r) <= sh.capacity for r in regions)
 
 
-class FactoredMachine(RuleBasedStateMachine):
+class FactoredMachine(ShieldMachine):
     @initialize(data=st.data())
     def setup(self, data):
-        grid = data.draw(small_maps(), label="map")
-        n = data.draw(st.integers(2, 3), label="agents")
-        self.ab = GridworldAbstraction(grid, n)
-        self.state = self.ab.state_of_cells(data.draw(starts(grid, n), label="starts"))
-        k = data.draw(st.integers(1, 3), label="k")
+        k = self.draw_world(data)
         self.shield = FactoredShielding(self.ab, k, terminal=data.draw(st.booleans()))
         assume(_fits(self.shield, self.state))
         self.shield.reset(self.state)
 
     @rule(data=st.data())
     def propose(self, data):
-        n = self.ab.n_agents
-        proposal = tuple(data.draw(st.lists(st.integers(0, 4), min_size=n, max_size=n)))
-        # (3) a safe action always exists: step never raises
-        out, flags = self.shield.step(self.state, proposal)
-        assert flags == tuple(p != a for p, a in zip(proposal, out, strict=True)), (out, flags)
-        # (1) the executed joint action never collides, swaps or enters an obstacle
-        assert one_step_safe(self.ab, self.state, out), (self.state, proposal, out)
+        proposal, out, _flags = self.checked_step(data)
         # (2, weaker) a safe proposal that crosses no region border passes unchanged
         crosses = any(
             self.shield.region(self.ab.move(s[0], a)) != self.shield.region(s[0])
@@ -54,13 +43,8 @@ class FactoredMachine(RuleBasedStateMachine):
         )
         if one_step_safe(self.ab, self.state, proposal) and not crosses:
             assert out == proposal, (self.state, proposal, out)
-        (self.state,) = self.ab.successors(self.state, out)
+        self.advance(out)
         assert _fits(self.shield, self.state), self.state  # at most 2 per region
-
-    @invariant()
-    def state_is_safe(self):
-        if hasattr(self, "ab"):
-            assert self.ab.is_safe(self.state), self.state
 
 
 TestFactoredMachine = FactoredMachine.TestCase
