@@ -21,7 +21,7 @@ from mbds_formal.errors import MbdsError
 
 __all__ = ["main", "COMMANDS"]
 
-COMMANDS = ("compile", "solve", "synth", "inspect", "check", "bench")
+COMMANDS = ("demo", "compile", "solve", "synth", "inspect", "check", "experiment", "bench")
 """Sub-command modules under :mod:`mbds_formal.commands`, in help order."""
 
 

@@ -18,6 +18,7 @@ __all__ = [
     "BackendError",
     "GameError",
     "ShieldError",
+    "ExperimentError",
 ]
 
 
@@ -107,3 +108,7 @@ class GameError(MbdsError):
 
 class ShieldError(MbdsError):
     """A shield cannot be built or used (no safe action, mismatched abstraction, ...)."""
+
+
+class ExperimentError(MbdsError):
+    """An experiment or environment is misconfigured (unknown method, bad placements, ...)."""

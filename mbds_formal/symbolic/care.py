@@ -73,8 +73,35 @@ def care_set(
     for v in used:
         if v not in ctx.vars:
             ctx.declare(v, domains[v])
-    rel = ctx.invariant(used)
+    # Atoms over disjoint variables are independent: the care set is the conjunction of
+    # the care sets of the connected components (one per agent for `pos[i] != c` atoms),
+    # which keeps each quantification small.
+    result = bdd.true
+    for component in _components(constrained):
+        cvars = sorted(set().union(*(_vars_of(a) for a, _ in component)))
+        rel = ctx.invariant(cvars)
+        for a, n in component:
+            rel &= bdd.apply("<->", bdd.var(n), ctx.compile(a))
+        result &= ctx.exist(cvars, rel)
+    return result
+
+
+def _components(constrained: Sequence[tuple[Atom, str]]) -> list[list[tuple[Atom, str]]]:
+    """Group atoms into classes that share variables (transitively), in first-seen order."""
+    parent: dict[str, str] = {}
+
+    def find(x: str) -> str:
+        while parent.setdefault(x, x) != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for a, _ in constrained:
+        vs = sorted(_vars_of(a))
+        for v in vs[1:]:
+            parent[find(v)] = find(vs[0])
+    groups: dict[str, list[tuple[Atom, str]]] = {}
     for a, n in constrained:
-        rel &= bdd.apply("<->", bdd.var(n), ctx.compile(a))
-    return ctx.exist(used, rel)
+        groups.setdefault(find(min(_vars_of(a))), []).append((a, n))
+    return list(groups.values())
 

@@ -1,0 +1,100 @@
+"""Figures of the gridworld experiment: the paper's three panels, as PNG bytes.
+
+1. *max reward*: the best episode return so far (the paper's "max reward agents
+   obtained during learning");
+2. *collisions*: collisions accumulated during learning;
+3. *min steps*: the fewest steps so far of an episode in which every agent
+   reached its goal (blank until the first such episode).
+
+Each line is the mean over seeds with a band of one standard deviation.
+Matplotlib runs with the non-interactive Agg backend.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from mbds_formal.marl.experiment import RunResult
+
+__all__ = ["curves", "learning_figure"]
+
+_COLORS = {
+    "cq": "tab:gray",
+    "cq+fs": "tab:orange",
+    "cq+ds": "tab:blue",
+    "cq+cs": "tab:green",
+    "iql": "tab:brown",
+    "iql+fs": "tab:pink",
+    "iql+ds": "tab:cyan",
+    "iql+cs": "tab:olive",
+}
+
+
+def curves(run: RunResult) -> dict[str, np.ndarray]:
+    """The three per-episode curves of one run (``max_return``, ``collisions``, ``min_steps``)."""
+    ret = np.array([e.ret for e in run.episodes], dtype=float)
+    col = np.array([e.collisions for e in run.episodes], dtype=float)
+    steps = np.array([e.steps if e.arrived else np.inf for e in run.episodes], dtype=float)
+    best = np.minimum.accumulate(steps) if steps.size else steps
+    best[np.isinf(best)] = np.nan
+    return {
+        "max_return": np.maximum.accumulate(ret) if ret.size else ret,
+        "collisions": np.cumsum(col),
+        "min_steps": best,
+    }
+
+
+def learning_figure(results: Sequence[RunResult], title: str) -> bytes:
+    """The three panels for the runs of one map (grouped by method), as PNG bytes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods: dict[str, list[RunResult]] = {}
+    for r in results:
+        methods.setdefault(r.config.method, []).append(r)
+    panels = (
+        ("max_return", "max reward"),
+        ("collisions", "collisions during learning"),
+        ("min_steps", "min steps to goals"),
+    )
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for method, rs in methods.items():
+        cs = [curves(r) for r in rs]
+        n = min(len(c["collisions"]) for c in cs)
+        if n == 0:
+            continue
+        x = np.arange(1, n + 1)
+        for ax, (key, _) in zip(axes, panels, strict=True):
+            ys = np.vstack([c[key][:n] for c in cs])
+            with np.errstate(invalid="ignore"):
+                valid = ~np.isnan(ys)
+                cnt = valid.sum(axis=0)
+                mean = np.where(cnt > 0, np.nansum(ys, axis=0) / np.maximum(cnt, 1), np.nan)
+                dev = np.sqrt(
+                    np.where(
+                        cnt > 0,
+                        np.nansum((ys - mean) ** 2, axis=0) / np.maximum(cnt, 1),
+                        np.nan,
+                    )
+                )
+            color = _COLORS.get(method)
+            ax.plot(x, mean, label=method.upper(), color=color, lw=1.5)
+            ax.fill_between(x, mean - dev, mean + dev, color=color, alpha=0.15, lw=0)
+    for ax, (_, name) in zip(axes, panels, strict=True):
+        ax.set_title(name)
+        ax.set_xlabel("episode")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{title}: {len(results)} runs")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
