@@ -34,7 +34,8 @@ The algorithm, per agent ``i`` (``s_i`` its own cell, ``js`` the joint state):
 6. Shield penalty (see :mod:`mbds_formal.marl.learners`): when a shield replaced
    the proposal, the table the agent acted from (joint entry or local row) also
    gets an update of the proposed action with reward ``penalty`` and the same
-   next state.
+   next state. With ``mark_on_intervention`` (default) the state is marked first,
+   so that table is the joint entry.
 
 Deviations from the 2010 paper, deliberately:
 
@@ -100,6 +101,12 @@ class CQConfig:
     """Default step limit of a solo episode."""
     learn_local_in_joint_phase: bool = True
     """Keep Q-learning the local table in unmarked states during the joint phase."""
+    mark_on_intervention: bool = True
+    """Mark ``s_i`` at once when a shield replaces agent ``i``'s proposal there: a shield
+    intervenes only because of the other agents (or an obstacle the agent was about to
+    enter), which is the evidence the reward test looks for, without waiting for a window
+    of rewards. The penalty update then goes to the joint entry, so one blocked situation
+    does not teach the agent to avoid its path in every other one."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.alpha <= 1.0:
@@ -256,9 +263,14 @@ class CQLearner:
         if not self.joint_phase:
             self.begin_joint_phase()
         s = joint[i]
-        if s not in self.marked[i]:
-            self._detect(i, s, action, reward)  # may mark s: then this update is a joint one
         c = self.config
+        replaced = proposed is not None and proposed != action
+        if s not in self.marked[i]:
+            if replaced and c.mark_on_intervention:
+                self.marked[i].add(s)
+                self.mark_log.append((i, s, int(proposed), 0.0))  # type: ignore[arg-type]
+            else:
+                self._detect(i, s, action, reward)  # may mark s: then this update is joint
         nxt = 0.0 if done else c.gamma * self._next_value(i, next_joint)
         if s in self.marked[i]:
             row = self.q_joint[i].get(joint)
@@ -270,8 +282,8 @@ class CQLearner:
             learn = c.learn_local_in_joint_phase
         if learn:
             row[action] += c.alpha * (reward + nxt - row[action])
-        if proposed is not None and proposed != action:
-            row[proposed] += c.alpha * (penalty + nxt - row[proposed])
+        if replaced:
+            row[proposed] += c.alpha * (penalty + nxt - row[proposed])  # type: ignore[index]
 
     def end_episode(self) -> None:
         """Decay every agent's joint-phase epsilon."""

@@ -262,10 +262,14 @@ def run_one(cfg: RunConfig) -> RunResult:
     agents = list(base.possible_agents)
     ab = base.abstraction
     learner = make_learner(learner_name, cfg.agents, grid.rows * grid.cols, rng)
+    free = [ab.cell_index(c) for c in grid.free_cells]
     for i in range(cfg.agents):
-        start = ab.cell_index(base.cells[i])
         goal = ab.cell_index(base.goals[i])
-        train_solo(learner, i, ab.move, start, goal, cfg.solo_episodes, cfg.max_steps, rng)
+        # exploring starts: the agent learns its way to the goal from every free cell, so
+        # that a detour (around an agent parked at its goal, or where a shield pushed it)
+        # has a value before the joint phase begins
+        starts = [c for c in free if c != goal]
+        train_solo(learner, i, ab.move, starts, goal, cfg.solo_episodes, cfg.max_steps, rng)
     result = RunResult(config=cfg)
     result.solo_seconds = time.perf_counter() - t0
     env = base

@@ -341,7 +341,7 @@ def test_cq_joint_phase_epsilon_schedule():
 
 
 def test_cq_penalty_extra_update_local_and_joint():
-    learner = _corridor_cq(CQConfig(alpha=0.5))
+    learner = _corridor_cq(CQConfig(alpha=0.5, mark_on_intervention=False))
     learner.begin_joint_phase()
     g = learner.config.gamma
     q_up, v3 = learner.q[0, 3, UP], learner.q[0, 3].max()  # next state = this state
@@ -355,6 +355,20 @@ def test_cq_penalty_extra_update_local_and_joint():
     learner.observe(0, (2, 5), RIGHT, -1.0, (3, 5), True, proposed=UP, penalty=-10.0)
     row = learner.q_joint[0][(2, 5)]
     assert row[UP] == pytest.approx(learner.q[0, 2, UP] + 0.5 * (-10.0 - learner.q[0, 2, UP]))
+
+
+def test_cq_intervention_marks_the_state_and_updates_the_joint_entry():
+    learner = _corridor_cq(CQConfig(alpha=0.5))
+    learner.begin_joint_phase()
+    local = learner.q[0, 3].copy()
+    learner.observe(0, (3, 5), STAY, -1.0, (3, 5), False, proposed=UP, penalty=-10.0)
+    assert 3 in learner.marked[0] and learner.mark_log[-1][:3] == (0, 3, UP)
+    assert np.array_equal(learner.q[0, 3], local)  # the local row is untouched
+    row = learner.q_joint[0][(3, 5)]
+    assert row[UP] < local[UP] and row[STAY] != local[STAY]
+    # the agent now acts on the joint entry in that joint state only
+    assert learner._row(0, (3, 5)) is row
+    assert np.shares_memory(learner._row(0, (3, 6)), learner.q)
 
 
 def _mini_joint_env_run(seed: int, episodes: int = 150) -> CQLearner:
