@@ -28,7 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--episodes", type=int, default=150, help="joint-learning episodes (default 150)"
     )
-    p.add_argument("--solo-episodes", type=int, default=150, help="solo episodes per agent")
+    p.add_argument("--solo-episodes", type=int, default=600, help="solo episodes per agent")
     p.add_argument("--k", type=int, default=3, help="shield look-ahead (default 3)")
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.add_argument("-o", "--out", default="mbds-demo", help="output folder (default mbds-demo)")

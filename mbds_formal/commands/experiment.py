@@ -41,7 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--seeds", type=_positive, default=5, help="seeds 0..S-1 (default 5)")
     p.add_argument("--episodes", type=_positive, default=300, help="joint-learning episodes")
-    p.add_argument("--solo-episodes", type=_positive, default=200, help="solo episodes per agent")
+    p.add_argument("--solo-episodes", type=_positive, default=600, help="solo episodes per agent")
     p.add_argument("--max-steps", type=_positive, default=100, help="step limit per episode")
     p.add_argument("--k", type=_positive, default=3, help="shield look-ahead (default 3)")
     p.add_argument("--penalty", type=float, default=-10.0, help="shield penalty p (default -10)")

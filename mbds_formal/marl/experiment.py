@@ -101,7 +101,7 @@ class RunConfig:
     seed: int = 0
     episodes: int = 300
     max_steps: int = 100
-    solo_episodes: int = 200
+    solo_episodes: int = 600
     k: int = 3
     penalty: float = -10.0
 
