@@ -1,7 +1,7 @@
 """shields stage: k-step look-ahead shields and the shielding schemes built on them."""
 
 from mbds_formal.shields.centralized import CentralizedShielding
-from mbds_formal.shields.check import Shielding, TraceStep, check_shielding
+from mbds_formal.shields.check import MaskingShielding, Shielding, TraceStep, check_shielding
 from mbds_formal.shields.dynamic import (
     DynamicShielding,
     GroupShield,
@@ -21,6 +21,7 @@ __all__ = [
     "GroupShieldFactory",
     "KStepShield",
     "LocalGridAbstraction",
+    "MaskingShielding",
     "MealyMachine",
     "ShieldFile",
     "ShieldGame",

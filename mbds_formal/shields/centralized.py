@@ -70,6 +70,30 @@ class CentralizedShielding:
         """Start an episode in ``state`` (an abstract state over all agents)."""
         self._synthesize(tuple(state))
 
+    def _current(self, state: State) -> KStepShield:
+        """The shield for ``state`` now: the current one, or a new one on expiry or escape."""
+        if self.shield is None or self.t >= self.k or not self.shield.covers(self.t, state):
+            self._synthesize(state)
+        assert self.shield is not None
+        return self.shield
+
+    def safe_actions(self, state: State) -> tuple[frozenset[int], ...]:
+        """Per agent, the actions it has in some joint action :meth:`step` would execute
+        unchanged in ``state`` now (see :class:`~mbds_formal.shields.check.MaskingShielding`).
+
+        Does not advance the clock; on expiry or escape it synthesizes the shield that
+        :meth:`step` would synthesize (once: the next ``step`` reuses it).
+
+        Raises:
+            ShieldError: no safe joint action exists in ``state``.
+        """
+        state = tuple(state)
+        shield = self._current(state)
+        sets = shield.safe_actions(self.t, state)
+        if not all(sets):
+            shield.decide(self.t, state, tuple(0 for _ in sets))  # raises the step's error
+        return sets
+
     def step(self, state: State, proposed: JointAction) -> tuple[JointAction, tuple[bool, ...]]:
         """The executed joint action and the per-agent "replaced" flags.
 
@@ -82,10 +106,8 @@ class CentralizedShielding:
             raise ShieldError(
                 f"a joint action of {len(proposed)} actions for {self.abstraction.n_agents} agents"
             )
-        if self.shield is None or self.t >= self.k or not self.shield.covers(self.t, state):
-            self._synthesize(state)
-        assert self.shield is not None
-        out, flags = self.shield.decide(self.t, state, tuple(proposed))
+        shield = self._current(state)
+        out, flags = shield.decide(self.t, state, tuple(proposed))
         self.t += 1
         self.interventions += sum(flags)
         return out, flags

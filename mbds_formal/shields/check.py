@@ -12,7 +12,7 @@ on their own shield and abstraction.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import NamedTuple, Protocol
+from typing import NamedTuple, Protocol, runtime_checkable
 
 from mbds_formal.envs.abstraction import (
     FiniteAbstraction,
@@ -22,15 +22,35 @@ from mbds_formal.envs.abstraction import (
 )
 from mbds_formal.errors import MbdsError, ShieldError
 
-__all__ = ["Shielding", "TraceStep", "check_shielding"]
+__all__ = ["MaskingShielding", "Shielding", "TraceStep", "check_shielding"]
 
 
 class Shielding(Protocol):
-    """The interface every shielding scheme shares."""
+    """The interface every shielding scheme shares.
+
+    Optional: ``snapshot()`` / ``restore(snap)`` (used by :func:`check_shielding`) and
+    ``safe_actions(state)`` (see :class:`MaskingShielding`); the built-in schemes have both.
+    """
 
     def reset(self, state: State) -> None: ...
 
     def step(self, state: State, proposed: JointAction) -> tuple[JointAction, tuple[bool, ...]]: ...
+
+
+@runtime_checkable
+class MaskingShielding(Shielding, Protocol):
+    """A scheme that can also tell, before a step, which actions it would let through.
+
+    ``safe_actions(state)[i]`` is the set of actions ``a`` of agent ``i`` (global agent
+    order) such that some joint proposal in which agent ``i`` proposes ``a`` is executed
+    unchanged by ``step(state, proposal)`` now; an action outside the set is changed in
+    every joint proposal. It does not advance the scheme's clock: ``safe_actions`` then
+    ``step`` gives the same result as ``step`` alone (a scheme may build the shields
+    ``step`` would build for this state, once). It raises where ``step`` would (no safe
+    joint action). Used for action masks (``infos[agent]["action_mask"]``).
+    """
+
+    def safe_actions(self, state: State) -> tuple[frozenset[int], ...]: ...
 
 
 class TraceStep(NamedTuple):
@@ -126,20 +146,27 @@ def check_shielding(
                     shielding.restore(after)  # type: ignore[attr-defined]
                 else:
                     replay([*prefix, (state, p)])
-                found = visit(nxt, [*trace, step], [*prefix, (state, p)], left - 1, seen)
+                found = search["visit"](nxt, [*trace, step], [*prefix, (state, p)], left - 1, seen)
                 if found is not None:
                     return found
         return None
 
-    for start in initial_states:
-        start = tuple(start)
-        if not abstraction.is_safe(start):
-            return [TraceStep(start, None, None)]
-        try:
-            shielding.reset(start)
-        except MbdsError:
-            return [TraceStep(start, None, None)]
-        found = visit(start, [], [], depth, set())
-        if found is not None:
-            return found
-    return None
+    # `visit` recurses through this dict, cleared at the end: a function that refers to
+    # itself is a reference cycle, which would leave the scheme (and its BDD managers) to
+    # the garbage collector, and that may free a manager before its nodes.
+    search = {"visit": visit}
+    try:
+        for start in initial_states:
+            start = tuple(start)
+            if not abstraction.is_safe(start):
+                return [TraceStep(start, None, None)]
+            try:
+                shielding.reset(start)
+            except MbdsError:
+                return [TraceStep(start, None, None)]
+            found = visit(start, [], [], depth, set())
+            if found is not None:
+                return found
+        return None
+    finally:
+        search.clear()

@@ -77,20 +77,40 @@ def cluster_agents(
             x = parent[x]
         return x
 
-    where: dict[int, list[int]] = {}
-    for i, c in enumerate(cells):
-        where.setdefault(c, []).append(i)
-    for i, c in enumerate(cells):
-        ball = None if balls is None else balls.get(c)
-        if ball is None:
-            ball = reachable_cells(base, c, radius)
+    def ball(c: int) -> dict[int, int]:
+        hit = None if balls is None else balls.get(c)
+        if hit is None:
+            hit = reachable_cells(base, c, radius)
             if balls is not None:
-                balls[c] = ball
-        for d in ball:
-            for j in where.get(d, ()):
-                if j != i:
+                balls[c] = hit
+        return hit
+
+    # Candidate pairs from a spatial hash: the BFS distance is at least the Manhattan
+    # distance, so two agents within `radius` moves lie in the same or adjacent blocks of
+    # side `radius`. Only candidates are checked against a BFS ball (linear in N while the
+    # agents are sparse; an agent with no candidate needs no BFS at all).
+    side = max(radius, 1)
+    cols = base.grid.cols
+    blocks: dict[tuple[int, int], list[int]] = {}
+    where = []
+    for i, c in enumerate(cells):
+        b = ((c // cols) // side, (c % cols) // side)
+        where.append(b)
+        blocks.setdefault(b, []).append(i)
+    for i, c in enumerate(cells):
+        br, bc = where[i]
+        near: dict[int, int] | None = None
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                for j in blocks.get((br + dr, bc + dc), ()):
+                    if j <= i:
+                        continue
                     ri, rj = find(i), find(j)
-                    if ri != rj:
+                    if ri == rj:
+                        continue
+                    if near is None:
+                        near = ball(c)
+                    if cells[j] in near:
                         parent[max(ri, rj)] = min(ri, rj)
     comps: dict[int, list[int]] = {}
     for i in range(len(cells)):
@@ -245,6 +265,31 @@ class DynamicShielding:
         flags = tuple(p != a for p, a in zip(proposed, out, strict=True))
         self.interventions += sum(flags)
         return tuple(out), flags
+
+    def safe_actions(self, state: State) -> tuple[frozenset[int], ...]:
+        """Per agent, the actions it has in some joint action :meth:`step` would execute
+        unchanged in ``state`` now (see :class:`~mbds_formal.shields.check.MaskingShielding`).
+
+        Groups are shielded independently and a group's proposal passes iff it is one of
+        its shield's safe joint actions, so agent ``i``'s set is the projection of its
+        group's safe joint actions. Does not advance the clock; it reconstructs the
+        shields as :meth:`step` would (idempotent: the next ``step`` keeps them).
+
+        Raises:
+            ShieldError: malformed input, or a group has no safe joint action.
+        """
+        cells = self._cells(tuple(state))
+        self._reconstruct(cells)
+        out: list[frozenset[int]] = [frozenset()] * len(cells)
+        base = self.abstraction
+        for g, (gs, t) in self.shields.items():
+            mine = [cells[i] for i in g]
+            sets = gs.safe_actions(base, t, mine)
+            if not all(sets):
+                raise ShieldError(f"no safe joint action for group {g} at step {t}")
+            for i, a in zip(g, sets, strict=True):
+                out[i] = a
+        return tuple(out)
 
     # the closed-loop checker branches on the manager's state through these
     def snapshot(self) -> tuple:

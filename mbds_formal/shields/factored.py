@@ -48,7 +48,7 @@ from mbds_formal.envs.abstraction import Group, JointAction, State
 from mbds_formal.envs.gridworld import STAY, GridworldAbstraction
 from mbds_formal.errors import ShieldError
 from mbds_formal.shields.dynamic import GroupShield, GroupShieldFactory
-from mbds_formal.shields.kstep import nearest
+from mbds_formal.shields.kstep import nearest_by_search
 from mbds_formal.symbolic.backend import BackendName
 
 __all__ = ["FactoredShielding"]
@@ -201,31 +201,32 @@ class FactoredShielding:
                 out.append(b)
         return out
 
-    def step(self, state: State, proposed: JointAction) -> tuple[JointAction, tuple[bool, ...]]:
-        """The executed joint action and the per-agent "replaced" flags (module docstring).
+    def _robust(
+        self, reg: Region, group: Group, gs: GroupShield, t: int, cells: list[int]
+    ) -> frozenset[JointAction]:
+        """Phase 1's candidates of a region: its safe joint actions that stay safe for every
+        pattern of refused crossings (memoised per shield, time and cells).
 
         Raises:
-            ShieldError: malformed input, or a region shield has no safe joint action.
+            ShieldError: there is none.
         """
+        mine = tuple(cells[i] for i in group)
+        memo = gs.memo()  # lives as long as the k-step shield
+        key = ("robust", self.region_size, gs.origin, t, mine)
+        hit = memo.get(key)
+        if hit is None:
+            ok = gs.allowed(self.abstraction, t, mine)
+            hit = memo[key] = frozenset(self._leaving(reg, group, cells, ok))
+        if not hit:
+            raise ShieldError(f"no safe joint action for region {reg} (agents {group})")
+        return hit
+
+    def _entering(self, cells: list[int], handled: dict[Region, Group], out: list[int]) -> int:
+        """Phase 2 on the phase-1 actions ``out`` (changed in place: refused crossings become
+        ``STAY``); the number of refused crossings."""
         ab = self.abstraction
-        cells = self._cells(tuple(state))
-        proposed = tuple(proposed)
-        if len(proposed) != len(cells):
-            raise ShieldError(f"a joint action of {len(proposed)} actions for {len(cells)} agents")
-        handled = self._reconstruct(cells)
-        out = list(proposed)
-        # phase 1: every region decides for its own agents
-        for reg, (group, gs, t) in self.shields.items():
-            ok = gs.allowed(ab, t, [cells[i] for i in group])
-            prop = tuple(proposed[i] for i in group)
-            robust = self._leaving(reg, group, cells, ok)
-            if not robust:
-                raise ShieldError(f"no safe joint action for region {reg} (agents {group})")
-            choice = prop if prop in robust else nearest(prop, robust, gs.shield.game.ranks)
-            for i, a in zip(group, choice, strict=True):
-                out[i] = a
-        # phase 2: the entered regions decide the crossings, in agent order
         granted: dict[Region, set[int]] = {}
+        refused = 0
         for i in range(len(cells)):
             tgt = ab.move(cells[i], out[i])
             reg = self.region(tgt)
@@ -243,7 +244,83 @@ class FactoredShielding:
                 got.add(tgt)
             else:
                 out[i] = STAY
-                self.refused_entries += 1
+                refused += 1
+        return refused
+
+    def safe_actions(self, state: State) -> tuple[frozenset[int], ...]:
+        """Per agent, the actions it has in some joint proposal that :meth:`step` would execute
+        unchanged in ``state`` now (see :class:`~mbds_formal.shields.check.MaskingShielding`),
+        border logic included: an action whose crossing would be refused is not in the set.
+
+        A proposal passes unchanged iff every region's part is one of its phase-1
+        candidates and phase 2 refuses no crossing. Letting every other region stay is
+        the most permissive context for a region's crossings (an entered region's agents
+        then occupy only their current cells, and no other agent enters), and ``stay``
+        is a candidate of every region with a safe joint action; so agent ``i``'s set is
+        the projection of the candidates ``b`` of its region that phase 2 accepts in full
+        while everyone else stays. Does not advance the clock; it reconstructs the region
+        shields as :meth:`step` would (idempotent).
+
+        Raises:
+            ShieldError: malformed input, or a region shield has no safe joint action.
+        """
+        cells = self._cells(tuple(state))
+        handled = self._reconstruct(cells)
+        robust = {
+            reg: self._robust(reg, group, gs, t, cells)
+            for reg, (group, gs, t) in self.shields.items()
+        }
+        stays = {
+            reg: (STAY,) * len(self.shields[reg][0]) in cands for reg, cands in robust.items()
+        }
+        sets: list[set[int]] = [set() for _ in cells]
+        for reg, (group, _gs, _t) in self.shields.items():
+            others = [r for r in robust if r != reg]
+            if all(stays[r] for r in others):
+                contexts: list[list[int]] = [[STAY] * len(cells)]
+            else:  # not reached with the built-in games (stay is always safe there)
+                contexts = []
+                for combo in itertools.product(*(sorted(robust[r]) for r in others)):
+                    ctx = [STAY] * len(cells)
+                    for r, b in zip(others, combo, strict=True):
+                        for i, a in zip(self.shields[r][0], b, strict=True):
+                            ctx[i] = a
+                    contexts.append(ctx)
+            for b in robust[reg]:
+                if all(a in sets[i] for i, a in zip(group, b, strict=True)):
+                    continue
+                for ctx in contexts:
+                    out = list(ctx)
+                    for i, a in zip(group, b, strict=True):
+                        out[i] = a
+                    if self._entering(cells, handled, out) == 0:
+                        for i, a in zip(group, b, strict=True):
+                            sets[i].add(a)
+                        break
+        return tuple(frozenset(s) for s in sets)
+
+    def step(self, state: State, proposed: JointAction) -> tuple[JointAction, tuple[bool, ...]]:
+        """The executed joint action and the per-agent "replaced" flags (module docstring).
+
+        Raises:
+            ShieldError: malformed input, or a region shield has no safe joint action.
+        """
+        cells = self._cells(tuple(state))
+        proposed = tuple(proposed)
+        if len(proposed) != len(cells):
+            raise ShieldError(f"a joint action of {len(proposed)} actions for {len(cells)} agents")
+        handled = self._reconstruct(cells)
+        out = list(proposed)
+        # phase 1: every region decides for its own agents
+        for reg, (group, gs, t) in self.shields.items():
+            robust = self._robust(reg, group, gs, t, cells)
+            prop = tuple(proposed[i] for i in group)
+            choice = nearest_by_search(prop, robust.__contains__, gs.shield.game.ranks)
+            for i, a in zip(group, choice, strict=True):
+                out[i] = a
+        # phase 2: the entered regions decide the crossings, in agent order
+        refused = self._entering(cells, handled, out)
+        self.refused_entries += refused
         self.shields = {reg: (g, gs, t + 1) for reg, (g, gs, t) in self.shields.items()}
         flags = tuple(p != a for p, a in zip(proposed, out, strict=True))
         self.interventions += sum(flags)

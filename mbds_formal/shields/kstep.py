@@ -17,12 +17,20 @@ nondeterministic abstractions are handled: every successor must stay safe).
 
 :meth:`ShieldGame.kstep` builds the shield anchored at a state ``s_0``: the
 forward images ``R_0 = {s_0}, R_{t+1} = post(R_t)`` restrict the game to
-what is reachable within ``k`` steps, the bounded game ``G^k`` is solved there
-(:func:`mbds_formal.games.safety.bounded_safety`, every layer ``W_0 .. W_k``
-kept), and the shield answers at time ``t = 0 .. k-1`` (``t`` steps after
+what is reachable within ``k`` steps, the bounded game ``G^k`` is solved there, every
+layer ``W_0 .. W_k`` kept, and the shield answers at time ``t = 0 .. k-1`` (``t`` steps after
 its construction) from the layer ``W_{k-t}``: ``λ(s, a) = a`` if ``(s, a)`` is
 in the layer, else the safe joint action nearest to ``a`` (:func:`nearest`).
 At ``t = k`` the shield has expired.
+
+Layer ``W_j`` is only ever consulted at the states reachable at time ``k - j``
+(the table of time ``t`` is ``W_{k-t}`` on ``R_t``, and a move from ``R_t`` lands
+in ``R_{t+1}``), so layer ``W_j`` is computed on ``R_{k-j}`` only: the same
+recursion as :func:`mbds_formal.games.safety.bounded_safety`
+(``W_0 = safe & terminal``, ``W_{j+1} = safe & cpre(W_j)``) with every step's
+game restricted to the states of its time instead of the whole k-step region.
+The tables are the same; the early layers are tiny (``R_0`` is one state), which
+is what makes groups of four or more agents affordable.
 
 Terminal condition (beyond the paper, ``terminal=True``): ``W_0`` is
 intersected with the controlled invariant of the unbounded safety game, so the
@@ -32,13 +40,17 @@ into a state whose next shield has no safe action (shown in the tests).
 
 Hot path: a query maps the state to a cofactor of a precomputed BDD (no
 string is ever parsed) the first time, and is a dictionary lookup afterwards;
-:meth:`KStepShield.precompute` fills the tables eagerly.
+:meth:`KStepShield.precompute` fills the tables eagerly. Replacing an unsafe
+proposal searches the joint actions with 1, 2, .. changed agents
+(:func:`nearest_by_search`, same answer as :func:`nearest`) instead of scanning
+every safe joint action.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import itertools
+from collections.abc import Callable, Sequence
 from functools import cached_property
 
 from mbds_formal.envs.abstraction import (
@@ -50,7 +62,7 @@ from mbds_formal.envs.abstraction import (
 )
 from mbds_formal.errors import ShieldError
 from mbds_formal.games.arena import GR1Game
-from mbds_formal.games.safety import bounded_safety, safety_winning
+from mbds_formal.games.safety import safety_winning
 from mbds_formal.ltl.ast import (
     AP,
     Arith,
@@ -65,11 +77,27 @@ from mbds_formal.ltl.ast import (
 )
 from mbds_formal.ltl.classify import conjuncts, is_state_formula
 from mbds_formal.ltl.spec import Spec
-from mbds_formal.symbolic.backend import BackendName
+from mbds_formal.symbolic.backend import (
+    BackendName,
+    BDDManager,
+    BDDNode,
+    available_backends,
+    new_manager,
+)
 from mbds_formal.symbolic.context import StateBDD, SymbolicContext
 from mbds_formal.symbolic.relation import PartitionedRelation
 
-__all__ = ["ShieldGame", "KStepShield", "nearest", "spec_invariants", "BAD"]
+__all__ = [
+    "ShieldGame",
+    "KStepShield",
+    "nearest",
+    "nearest_by_search",
+    "enumerate_actions",
+    "project_actions",
+    "spec_invariants",
+    "small_manager",
+    "BAD",
+]
 
 BAD = "_bad"
 """Prefix of the environment flags "the last transition violated part m of the spec"."""
@@ -109,6 +137,70 @@ def nearest(
     if choice is None:
         raise ShieldError("no safe joint action")
     return choice
+
+
+def nearest_by_search(
+    proposal: JointAction,
+    allowed: Callable[[JointAction], bool],
+    ranks: Sequence[dict[int, int]],
+) -> JointAction:
+    """:func:`nearest`, by testing candidates instead of scanning the allowed set.
+
+    Tries the proposal, then every way of changing 1, 2, .. agents, and keeps the
+    smallest key of :func:`nearest` among the first number of changes that hits
+    ``allowed`` (a membership test: a set's ``__contains__`` or a BDD test). The
+    same answer as ``nearest(proposal, {b : allowed(b)}, ranks)``; cheap when few
+    agents have to change, which is the common case.
+
+    Raises:
+        ShieldError: no joint action is allowed.
+    """
+    if allowed(proposal):
+        return proposal
+    m = len(proposal)
+    for d in range(1, m + 1):
+        best: tuple | None = None
+        choice: JointAction | None = None
+        for who in itertools.combinations(range(m), d):
+            alts = [[a for a in ranks[i] if a != proposal[i]] for i in who]
+            for pick in itertools.product(*alts):
+                cand = list(proposal)
+                for i, a in zip(who, pick, strict=True):
+                    cand[i] = a
+                c = tuple(cand)
+                key = (
+                    sum(ranks[i][a] != 0 for i, a in zip(who, pick, strict=True)),
+                    tuple(ranks[i][a] for i, a in enumerate(c)),
+                )
+                if (best is None or key < best) and allowed(c):
+                    best, choice = key, c
+        if choice is not None:
+            return choice
+    raise ShieldError("no safe joint action")
+
+
+def small_manager(
+    backend: BackendName | None = None, memory_estimate: int = 32 << 20
+) -> BDDManager:
+    """A BDD manager sized for a small game.
+
+    ``dd.cudd``'s default manager reserves memory for a 1 GiB workload, which costs
+    several milliseconds per manager (and about 9 MB): too much for the many small
+    group shields of dynamic and factored shielding, which own one manager each.
+    With cudd this makes one with ``memory_estimate`` bytes and a small initial
+    cache (CUDD still grows its tables on demand); other backends: their default.
+    """
+    if backend is None:
+        names = available_backends()
+        backend = names[0] if names else None
+    if backend != "cudd":
+        return new_manager(backend)
+    import dd.cudd as mod
+
+    cache = 1 << max(10, min(18, (memory_estimate >> 11).bit_length()))
+    bdd = mod.BDD(memory_estimate=memory_estimate, initial_cache_size=cache)
+    bdd.configure(reordering=False)
+    return bdd  # type: ignore[no-any-return]
 
 
 # ---------------------------------------------------------------- specs
@@ -218,6 +310,8 @@ class ShieldGame:
             the state variables (see :func:`spec_invariants`); ``None`` uses the
             abstraction's built-in safety predicate.
         backend: the BDD backend (``None``: cudd when available).
+        memory_estimate: if given, the game gets a :func:`small_manager` of that many
+            bytes instead of the backend's default manager (for small games).
 
     Raises:
         ShieldError: the spec is not a conjunction of invariants over the state variables.
@@ -230,6 +324,7 @@ class ShieldGame:
         *,
         spec: Spec | None = None,
         backend: BackendName | None = None,
+        memory_estimate: int | None = None,
     ) -> None:
         g = all_agents(abstraction) if group is None else tuple(group)
         if sorted(set(g)) != list(g) or not g or not all(0 <= i < abstraction.n_agents for i in g):
@@ -237,7 +332,8 @@ class ShieldGame:
         self.abstraction = abstraction
         self.group = g
         self.spec = spec
-        ctx = self.ctx = SymbolicContext(backend)
+        manager = None if memory_estimate is None else small_manager(backend, memory_estimate)
+        ctx = self.ctx = SymbolicContext(backend, bdd=manager)
         abstraction.declare(ctx, g)
         self.state_vars = [n for i in g for n, _ in abstraction.state_variables(i)]
         self.local_vars = [[n for n, _ in abstraction.state_variables(i)] for i in g]
@@ -291,6 +387,16 @@ class ShieldGame:
                 for code, val in enumerate(v.values())
             }
         self.ranks = [{a: r for r, a in enumerate(abstraction.actions(i))} for i in g]
+        # per executed-action variable: value -> its bit assignment (for cofactoring)
+        self.action_bits: list[dict[int, dict[str, bool]]] = []
+        for n in self.action_vars:
+            v = ctx.vars[n]
+            self.action_bits.append(
+                {
+                    int(val): {b: bool((code >> k) & 1) for k, b in enumerate(v.bits)}
+                    for code, val in enumerate(v.values())
+                }
+            )
 
     @cached_property
     def controlled_invariant(self) -> StateBDD:
@@ -353,7 +459,8 @@ class KStepShield:
 
     Attributes:
         reach: ``R_0 .. R_k``, the states reachable in exactly ``t`` steps.
-        layers: ``W_0 .. W_k`` of the bounded game on the reachable region.
+        layers: ``W_0 .. W_k`` of the bounded game, ``W_j`` on the states ``R_{k-j}``
+            where it is used (module docstring).
         tables: ``tables[t]``, the safe (state, joint action) pairs at time ``t``.
     """
 
@@ -371,18 +478,35 @@ class KStepShield:
             reach.append(r)
             region |= r
         self.reach = reach
+        self._region = region
         term = game.controlled_invariant if terminal else None
-        # The region also goes into every part of env_trans: outside it the environment has
-        # no move, so no preimage leaves the region (those states are then cut by `safe`).
-        # Conjoined into each part, not added as one: clustering would bury a single part.
-        local = dataclasses.replace(game.game, env_trans=[p & region for p in game.game.env_trans])
-        self.layers = bounded_safety(local, k, game.safe & region, term)
-        hidden = [*game.proposal_vars, *game.bad_vars]
-        self.tables = [
-            ctx.exist(hidden, self.layers[k - t] & game.no_bad) & reach[t] for t in range(k)
-        ]
+        # bounded_safety(W_0 = safe & term, W_{j+1} = safe & cpre(W_j)), layer W_j on
+        # R_{k-j} only. The states of the time also go into every part of env_trans:
+        # outside them the environment has no move, so no preimage leaves them (those
+        # states are then cut by `safe`). Conjoined into each part, not added as one:
+        # clustering would bury a single part.
+        inv = game.game.state_invariant
+        w = game.safe & inv & reach[k]
+        if term is not None:
+            w &= term
+        layers = [w]
+        for j in range(1, k + 1):
+            at = reach[k - j]
+            step = dataclasses.replace(game.game, env_trans=[p & at for p in game.game.env_trans])
+            w = game.safe & inv & at & step.cpre_states(w)
+            layers.append(w)
+        self.layers = layers
+        hidden = set(ctx.bits([*game.proposal_vars, *game.bad_vars]))
+        self.tables = []
+        for t in range(k):
+            # the layers lie in R_t already; the proposals and flags are mostly not in their
+            # support (nothing constrains them), then there is nothing to quantify
+            u = self.layers[k - t] & game.no_bad
+            q = hidden & set(ctx.bdd.support(u))
+            self.tables.append(ctx.bdd.exist(q, u) if q else u)
         self._covers: dict[tuple[int, State], bool] = {}
         self._allowed: dict[tuple[int, State], frozenset[JointAction]] = {}
+        self._projections: dict[tuple[int, State], tuple[frozenset[int], ...]] = {}
 
     @property
     def group(self) -> Group:
@@ -411,11 +535,9 @@ class KStepShield:
         if hit is not None:
             return hit
         self._check_t(t)
-        ctx = self.game.ctx
-        u = ctx.bdd.let(self.game.assignment(state), self.tables[t])
-        names = self.game.action_vars
-        hit = frozenset(tuple(int(v[n]) for n in names) for v in ctx.valuations(u, names))
-        self._allowed[key] = hit
+        bdd = self.game.ctx.bdd
+        u = bdd.let(self.game.assignment(state), self.tables[t])
+        hit = self._allowed[key] = enumerate_actions(bdd, u, self.game)
         return hit
 
     def decide(
@@ -438,8 +560,24 @@ class KStepShield:
                 f"no safe joint action for group {self.group} at state {state} "
                 f"(step {t} of a {self.k}-step shield; the state is {where})"
             )
-        out = nearest(proposal, ok, self.game.ranks)
+        out = nearest_by_search(proposal, ok.__contains__, self.game.ranks)
         return out, tuple(p != a for p, a in zip(proposal, out, strict=True))
+
+    def safe_actions(self, t: int, state: State) -> tuple[frozenset[int], ...]:
+        """Per agent of the group, the actions it has in some safe joint action at ``state``
+        (the projections of :meth:`allowed`, computed on the BDD without enumerating it).
+
+        Raises:
+            ShieldError: ``t`` outside ``0..k-1`` or a malformed state.
+        """
+        self._check_t(t)
+        key = (t, state)
+        hit = self._projections.get(key)
+        if hit is None:
+            ctx = self.game.ctx
+            u = ctx.bdd.let(self.game.assignment(state), self.tables[t])
+            hit = self._projections[key] = project_actions(ctx.bdd, u, self.game)
+        return hit
 
     def precompute(self) -> int:
         """Enumerate every reachable state's safe actions into the lookup tables.
@@ -459,7 +597,40 @@ class KStepShield:
 
     def region_size(self) -> int:
         """How many states the shield's reachable region has (all times)."""
-        region = self.reach[0]
-        for r in self.reach[1:]:
-            region |= r
-        return self.game.ctx.count(region, self.game.state_vars)
+        return self.game.ctx.count(self._region, self.game.state_vars)
+
+
+def enumerate_actions(bdd: BDDManager, u: BDDNode, game: ShieldGame) -> frozenset[JointAction]:
+    """The joint actions (over ``game``'s action variables) in ``u``, a table cofactored at
+    a state: one cofactor per live prefix and action, no decoding of minterms."""
+    # An explicit stack, not a recursive closure: a closure that refers to itself is a
+    # reference cycle, and a cycle holding BDD nodes lets the garbage collector free the
+    # manager before its nodes (dd.cudd then complains at shutdown).
+    out: list[JointAction] = []
+    bits = game.action_bits
+    m = len(bits)
+    false = bdd.false
+    stack: list[tuple[BDDNode, JointAction]] = [] if u == false else [(u, ())]
+    while stack:
+        v, prefix = stack.pop()
+        i = len(prefix)
+        if i == m:
+            out.append(prefix)
+            continue
+        for a, asg in bits[i].items():
+            w = bdd.let(asg, v)
+            if w != false:
+                stack.append((w, (*prefix, a)))
+    return frozenset(out)
+
+
+def project_actions(bdd: BDDManager, u: BDDNode, game: ShieldGame) -> tuple[frozenset[int], ...]:
+    """Per agent of ``game``, the values of its action variable in some valuation of ``u``.
+
+    ``u`` is a set of joint actions over the game's action variables (a table
+    cofactored at a state); one cofactor per (agent, action), no enumeration.
+    """
+    out = []
+    for bits in game.action_bits:
+        out.append(frozenset(a for a, asg in bits.items() if bdd.let(asg, u) != bdd.false))
+    return tuple(out)

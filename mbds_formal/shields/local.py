@@ -11,8 +11,10 @@ look the same. (A local move that would leave the agent's reachable set leaves i
 in place; that only differs from the map from a cell at distance ``k``, i.e. at
 time ``k``, when the shield has expired.) Each agent's local state also holds
 the direction of its last move, which makes "no swap" a state predicate: the
-game then needs no transition flags, which keeps the bounded game of four
-adjacent agents at about two seconds instead of minutes. Only the built-in safety predicate (no
+game then needs no transition flags (with them, four adjacent agents took minutes).
+The BDD variables are declared agent by agent in :func:`interaction_order` (agents
+whose cells overlap next to each other), which is what keeps crowds of ten or more
+agents (a chain at radius ``2k``) synthesizable. Only the built-in safety predicate (no
 collision, no swap, no obstacle) is supported here; use
 :class:`~mbds_formal.shields.centralized.CentralizedShielding` for spec files.
 """
@@ -29,7 +31,13 @@ from mbds_formal.envs.abstraction import Group, JointAction, Proposition, State,
 from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, UP, GridworldAbstraction
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.ast import IntRange
-from mbds_formal.shields.kstep import KStepShield, ShieldGame, nearest
+from mbds_formal.shields.kstep import (
+    KStepShield,
+    ShieldGame,
+    enumerate_actions,
+    nearest_by_search,
+    project_actions,
+)
 from mbds_formal.symbolic.backend import BackendName, BDDNode
 from mbds_formal.symbolic.context import StateBDD, SymbolicContext, Valuation
 
@@ -38,6 +46,7 @@ __all__ = [
     "GroupShield",
     "GroupShieldFactory",
     "reachable_cells",
+    "interaction_order",
     "ENUMERATE_UP_TO",
 ]
 
@@ -62,6 +71,66 @@ def reachable_cells(base: GridworldAbstraction, cell: int, k: int) -> dict[int, 
     return dist
 
 
+def interaction_order(cells: Sequence[Sequence[Offset]]) -> tuple[int, ...]:
+    """A BDD variable order for a group: agents that can meet close together.
+
+    Agents ``i`` and ``j`` interact through the ``w_ij`` cells their cell sets share
+    (only then does the safety predicate relate them). A conjunction of pairwise
+    constraints has a small BDD when little interaction spans each cut of the order.
+    The order minimises the weighted span ``sum w_ij |p_i - p_j|`` (= the sum of the
+    weighted cut widths): exhaustively for up to six agents, else greedily (next: the
+    agent with the most overlap with the last placed one, then with all placed ones,
+    from every start) followed by improving swaps. A crowd clustered at radius ``2k``
+    is usually a chain, and its numbering is not the chain's order: a group of six at
+    ``k = 3`` took 23 s in id order and 0.7 s in chain order. Identity for up to two
+    agents or when nothing is better. Only BDD sizes depend on the order.
+    """
+    m = len(cells)
+    ident = tuple(range(m))
+    if m <= 2:
+        return ident
+    sets = [set(cs) for cs in cells]
+    w = [[len(sets[i] & sets[j]) if i != j else 0 for j in range(m)] for i in range(m)]
+    pairs = [(i, j, w[i][j]) for i in range(m) for j in range(i + 1, m) if w[i][j]]
+
+    def span(order: Sequence[int]) -> int:
+        at = {x: n for n, x in enumerate(order)}
+        return sum(wij * abs(at[i] - at[j]) for i, j, wij in pairs)
+
+    best, best_cost = ident, span(ident)
+    if m <= 6:
+        for perm in itertools.permutations(range(m)):
+            if perm[0] > perm[-1]:
+                continue  # a reversed order has the same span
+            c = span(perm)
+            if c < best_cost:
+                best, best_cost = perm, c
+        return best
+    for start in range(m):
+        order = [start]
+        left = set(range(m)) - {start}
+        while left:
+            last = order[-1]
+            nxt = max(sorted(left), key=lambda j: (w[last][j], sum(w[i][j] for i in order)))
+            order.append(nxt)
+            left.discard(nxt)
+        c = span(order)
+        improved = True
+        while improved:  # swap two agents while that lowers the span
+            improved = False
+            for a in range(m):
+                for b in range(a + 1, m):
+                    order[a], order[b] = order[b], order[a]
+                    d = span(order)
+                    if d < c:
+                        c, improved = d, True
+                    else:
+                        order[a], order[b] = order[b], order[a]
+        if c < best_cost:
+            best, best_cost = tuple(order), c
+    return best
+
+
 class LocalGridAbstraction:
     """Agents ``0..m-1`` of a gridworld, agent ``i`` confined to the cells ``cells[i]``.
 
@@ -75,12 +144,20 @@ class LocalGridAbstraction:
 
     Args:
         cells: per agent, its cells as ``(row, col)`` offsets (any common origin).
+        order: the order in which :meth:`declare` puts the agents' variables into the
+            BDD (default: :func:`interaction_order`, which keeps agents whose cells
+            overlap close together). Only the BDDs' sizes depend on it, not the game.
     """
 
-    def __init__(self, cells: Sequence[Sequence[Offset]]) -> None:
+    def __init__(
+        self, cells: Sequence[Sequence[Offset]], order: Sequence[int] | None = None
+    ) -> None:
         self.cells = [tuple(cs) for cs in cells]
         self.index = [{c: n for n, c in enumerate(cs)} for cs in self.cells]
         self._n = len(self.cells)
+        self.order = tuple(interaction_order(self.cells) if order is None else order)
+        if sorted(self.order) != list(range(self._n)):
+            raise ShieldError(f"variable order {self.order} is not a permutation of the agents")
         self._move = [
             [
                 tuple(self.index[i].get((r + _DELTA[a][0], c + _DELTA[a][1]), n) for a in range(5))
@@ -156,7 +233,9 @@ class LocalGridAbstraction:
 
     # ------------------------------------------------------------ symbolic view
     def declare(self, ctx: SymbolicContext, group: Group | None = None) -> None:
-        declare_group(self, ctx, group)
+        """Declare each agent's ``pos``, ``dir`` and ``act`` together, agents in :attr:`order`."""
+        g = set(self._group(group))
+        declare_group(self, ctx, tuple(i for i in self.order if i in g))
 
     def transition_relation(
         self, ctx: SymbolicContext, group: Group | None = None
@@ -164,7 +243,8 @@ class LocalGridAbstraction:
         """One part per agent: ``pos_i' = move(pos_i, act_i)``, ``dir_i'`` = the move made."""
         self.declare(ctx, group)
         parts = []
-        for i in self._group(group):
+        g = set(self._group(group))
+        for i in (i for i in self.order if i in g):  # in BDD order: the image follows it
             p, a, d = f"pos{i}", f"act{i}", f"dir{i}"
             u = ctx.bdd.false
             for n, row in enumerate(self._move[i]):
@@ -185,7 +265,14 @@ class LocalGridAbstraction:
         g = self._group(group)
         self.declare(ctx, g)
         u = ctx.invariant([n for i in g for n, _ in self.state_variables(i)])
-        for i, j in itertools.combinations(g, 2):
+        # pairs conjoined bottom-up in the BDD order (the deepest pairs first): the partial
+        # conjunctions stay small (a 13-agent group: 0.3 s instead of 1.5 s in id order)
+        at = {x: n for n, x in enumerate(self.order)}
+        pairs = sorted(
+            itertools.combinations(g, 2),
+            key=lambda p: (-max(at[p[0]], at[p[1]]), -min(at[p[0]], at[p[1]])),
+        )
+        for i, j in pairs:
             common = set(self.cells[i]) & set(self.cells[j])
             bad = ctx.bdd.false
             for c in common:
@@ -235,6 +322,9 @@ class _PositionTables:
         self.allowed: dict[tuple[int, tuple[int, ...]], frozenset[JointAction]] = {}
         self.covers: dict[tuple[int, tuple[int, ...]], bool] = {}
         self.cofactors: dict[tuple[int, tuple[int, ...]], BDDNode] = {}
+        self.projections: dict[tuple[int, tuple[int, ...]], tuple[frozenset[int], ...]] = {}
+        self.memo: dict = {}
+        self.decisions: dict[tuple[int, tuple[int, ...], JointAction, bool], JointAction] = {}
 
     def assignment(self, pos: tuple[int, ...]) -> dict[str, bool]:
         a: dict[str, bool] = {}
@@ -278,6 +368,11 @@ class GroupShield:
     shield: KStepShield
     anchor: State
 
+    def memo(self) -> dict:
+        """A scratch memo that lives as long as the k-step shield (shared by every
+        :class:`GroupShield` on it; keys must therefore include :attr:`origin`)."""
+        return _tables(self.shield).memo
+
     def to_local(self, base: GridworldAbstraction, cells: Sequence[int]) -> tuple[int, ...] | None:
         """The local positions of the group's global cells, or ``None`` if one is outside."""
         out = []
@@ -319,9 +414,7 @@ class GroupShield:
         hit = tab.allowed.get((t, pos))
         if hit is None:
             u = tab.cofactor(t, pos)
-            names = tab.action_vars
-            hit = frozenset(tuple(int(v[n]) for n in names) for v in tab.ctx.valuations(u, names))
-            tab.allowed[(t, pos)] = hit
+            hit = tab.allowed[(t, pos)] = enumerate_actions(tab.ctx.bdd, u, self.shield.game)
         return hit
 
     def decide(
@@ -329,82 +422,83 @@ class GroupShield:
     ) -> JointAction:
         """``λ``: the proposal if safe, else the nearest safe joint action.
 
-        Same answer as :func:`~mbds_formal.shields.kstep.nearest` over :meth:`allowed`;
-        groups of more than :data:`ENUMERATE_UP_TO` agents test candidates (fewest changes
-        first) against the shield's BDD instead of enumerating every safe joint action.
+        Same answer as :func:`~mbds_formal.shields.kstep.nearest` over :meth:`allowed`,
+        found by :func:`~mbds_formal.shields.kstep.nearest_by_search` (candidates with
+        fewest changes first). Groups of up to :data:`ENUMERATE_UP_TO` agents test the
+        candidates against their enumerated safe joint actions (cached per state), larger
+        groups against the shield's BDD. Decisions are memoised per (time, positions,
+        proposal) on the k-step shield, so a repeated query is two dictionary lookups.
 
         Raises:
             ShieldError: the group left the shield's region, or no joint action is safe.
         """
-        game = self.shield.game
-        if len(self.group) <= ENUMERATE_UP_TO:
-            ok = self.allowed(base, t, cells)
-            if proposal in ok:
-                return proposal
-            if not ok:
-                raise ShieldError(f"no safe joint action for group {self.group} at step {t}")
-            return nearest(proposal, ok, game.ranks)
         pos = self._pos(base, t, cells)
         tab = _tables(self.shield)
-        bdd = tab.ctx.bdd
-        u = tab.cofactor(t, pos)
-        if u == bdd.false:
-            raise ShieldError(f"no safe joint action for group {self.group} at step {t}")
-        bits = _action_bits(game)
+        enumerate_ = len(self.group) <= ENUMERATE_UP_TO
+        key = (t, pos, proposal, enumerate_)
+        hit = tab.decisions.get(key)
+        if hit is not None:
+            return hit
+        game = self.shield.game
+        if enumerate_:
+            ok = self.allowed(base, t, cells)
+            if not ok:
+                raise ShieldError(f"no safe joint action for group {self.group} at step {t}")
+            out = nearest_by_search(proposal, ok.__contains__, game.ranks)
+        else:
+            bdd = tab.ctx.bdd
+            u = tab.cofactor(t, pos)
+            if u == bdd.false:
+                raise ShieldError(f"no safe joint action for group {self.group} at step {t}")
+            bits = game.action_bits
 
-        def safe(b: JointAction) -> bool:
-            a: dict[str, bool] = {}
-            for table, act in zip(bits, b, strict=True):
-                a.update(table[act])
-            return bdd.let(a, u) == bdd.true
+            def safe(b: JointAction) -> bool:
+                a: dict[str, bool] = {}
+                for table, act in zip(bits, b, strict=True):
+                    a.update(table[act])
+                return bdd.let(a, u) == bdd.true
 
-        if safe(proposal):
-            return proposal
-        m, ranks = len(proposal), game.ranks
-        for d in range(1, m + 1):
-            best: tuple | None = None
-            choice = None
-            for who in itertools.combinations(range(m), d):
-                alts = [[a for a in ranks[i] if a != proposal[i]] for i in who]
-                for pick in itertools.product(*alts):
-                    cand = list(proposal)
-                    for i, a in zip(who, pick, strict=True):
-                        cand[i] = a
-                    c = tuple(cand)
-                    key = (
-                        sum(ranks[i][a] != 0 for i, a in zip(who, pick, strict=True)),
-                        tuple(ranks[i][a] for i, a in enumerate(c)),
-                    )
-                    if (best is None or key < best) and safe(c):
-                        best, choice = key, c
-            if choice is not None:
-                return choice
-        raise ShieldError(f"no safe joint action for group {self.group} at step {t}")
+            out = nearest_by_search(proposal, safe, game.ranks)
+        if len(tab.decisions) >= _MAX_DECISIONS:
+            tab.decisions.clear()
+        tab.decisions[key] = out
+        return out
+
+    def safe_actions(
+        self, base: GridworldAbstraction, t: int, cells: Sequence[int]
+    ) -> tuple[frozenset[int], ...]:
+        """Per agent of the group, the actions that occur in some safe joint action.
+
+        Computed on the shield's BDD (one cofactor per agent and action), memoised.
+
+        Raises:
+            ShieldError: the group left the shield's region.
+        """
+        pos = self._pos(base, t, cells)
+        tab = _tables(self.shield)
+        hit = tab.projections.get((t, pos))
+        if hit is None:
+            hit = project_actions(tab.ctx.bdd, tab.cofactor(t, pos), self.shield.game)
+            tab.projections[(t, pos)] = hit
+        return hit
 
 
-ENUMERATE_UP_TO = 4
-"""Groups up to this size decide from the enumerated safe joint actions (cached per state)."""
+ENUMERATE_UP_TO = 2
+"""Groups up to this size decide from the enumerated safe joint actions (cached per state);
+larger groups test candidates against the BDD (a fresh state's 3^4 .. 5^4 safe joint actions
+cost more to enumerate than the few candidates a decision tests)."""
 
-_ACTION_BITS: weakref.WeakKeyDictionary[ShieldGame, list[dict[int, dict[str, bool]]]] = (
-    weakref.WeakKeyDictionary()
-)
+_MAX_DECISIONS = 1 << 12
+"""Memoised decisions kept per k-step shield (the memo is cleared when it is full)."""
 
 
 def _action_bits(game: ShieldGame) -> list[dict[int, dict[str, bool]]]:
     """Per executed-action variable: value -> its bit assignment (for cofactoring)."""
-    hit = _ACTION_BITS.get(game)
-    if hit is None:
-        hit = []
-        for n in game.action_vars:
-            v = game.ctx.vars[n]
-            hit.append(
-                {
-                    int(val): {b: bool((code >> k) & 1) for k, b in enumerate(v.bits)}
-                    for code, val in enumerate(v.values())
-                }
-            )
-        _ACTION_BITS[game] = hit
-    return hit
+    return game.action_bits
+
+
+_MEMORY_BY_SIZE = (4 << 20, 8 << 20, 32 << 20, 128 << 20, 512 << 20)
+"""The BDD manager's memory estimate for a group of 1, 2, .. agents (the last for larger)."""
 
 
 class GroupShieldFactory:
@@ -416,8 +510,10 @@ class GroupShieldFactory:
         terminal: the shields' terminal condition.
         cache: reuse shields whose key (relative anchors, reachable cell sets) matches.
         backend: BDD backend.
-        max_cache: shields kept (oldest evicted first). Each holds its own BDD manager,
-            about 9 MB with ``dd.cudd``, so the cache bounds the memory.
+        max_cache: shields kept (least recently used evicted first). Each holds its own
+            BDD manager (a :func:`~mbds_formal.shields.kstep.small_manager`, sized by the
+            group: well under 1 MB for the groups of one or two agents that make up most
+            of the cache), so the cache bounds the memory.
 
     Attributes:
         synthesized: shields actually synthesized; ``cache_hits``: shields served from cache.
@@ -431,13 +527,15 @@ class GroupShieldFactory:
         terminal: bool = False,
         cache: bool = True,
         backend: BackendName | None = None,
-        max_cache: int = 64,
+        max_cache: int = 512,
     ) -> None:
         self.base, self.k, self.terminal, self.cache = base, k, terminal, cache
         self.backend = backend
         self.max_cache = max_cache
         self._store: dict[tuple, tuple[LocalGridAbstraction, KStepShield]] = {}
         self._reach: dict[int, dict[int, int]] = {}
+        self._rel: dict[int, tuple[Offset, ...]] = {}
+        self._keys: dict[tuple[int, ...], tuple] = {}
         self.synthesized = 0
         self.cache_hits = 0
 
@@ -447,28 +545,54 @@ class GroupShieldFactory:
             hit = self._reach[cell] = reachable_cells(self.base, cell, self.k)
         return hit
 
+    def _reach_offsets(self, cell: int) -> tuple[Offset, ...]:
+        """The reachable cells of ``cell`` as sorted offsets from ``cell`` itself."""
+        hit = self._rel.get(cell)
+        if hit is None:
+            base = self.base
+            r0, c0 = base.cell_of(cell)
+            cs = sorted(base.cell_of(d) for d in self.reach(cell))
+            hit = self._rel[cell] = tuple((r - r0, c - c0) for r, c in cs)
+        return hit
+
+    def key(self, cells: Sequence[int]) -> tuple:
+        """The cache key of a group anchored at ``cells``: the anchors relative to the first,
+        and every agent's reachable cell set relative to the first anchor."""
+        cells = tuple(cells)
+        hit = self._keys.get(cells)
+        if hit is None:
+            base = self.base
+            r0, c0 = base.cell_of(cells[0])
+            anchors = tuple((r - r0, c - c0) for r, c in (base.cell_of(x) for x in cells))
+            rel = tuple(
+                tuple((r + dr, c + dc) for r, c in self._reach_offsets(cell))
+                for cell, (dr, dc) in zip(cells, anchors, strict=True)
+            )
+            if len(self._keys) >= 1 << 16:
+                self._keys.clear()
+            hit = self._keys[cells] = (anchors, rel)
+        return hit
+
     def build(self, group: Group, cells: Sequence[int]) -> GroupShield:
         """The k-step shield of ``group`` anchored at its global ``cells``."""
         base = self.base
         r0, c0 = base.cell_of(cells[0])
-        rel = []
-        for cell in cells:
-            cs = sorted(base.cell_of(d) for d in self.reach(cell))
-            rel.append(tuple((r - r0, c - c0) for r, c in cs))
-        anchors = tuple((r - r0, c - c0) for r, c in (base.cell_of(x) for x in cells))
-        key = (anchors, tuple(rel))
-        hit = self._store.get(key) if self.cache else None
+        key = self.key(cells)
+        anchors, rel = key
+        hit = self._store.pop(key, None) if self.cache else None
         if hit is None:
             local = LocalGridAbstraction(rel)
             origin_state = tuple((local.index[i][a], 0) for i, a in enumerate(anchors))
-            game = ShieldGame(local, backend=self.backend)
+            memory = _MEMORY_BY_SIZE[min(len(cells), len(_MEMORY_BY_SIZE)) - 1]
+            game = ShieldGame(local, backend=self.backend, memory_estimate=memory)
             sh = game.kstep(origin_state, self.k, terminal=self.terminal)
             self.synthesized += 1
             if self.cache:
-                if len(self._store) >= self.max_cache:  # evict the oldest
+                if len(self._store) >= self.max_cache:  # evict the least recently used
                     self._store.pop(next(iter(self._store)))
                 self._store[key] = (local, sh)
         else:
+            self._store[key] = hit  # re-inserted: most recently used
             local, sh = hit
             self.cache_hits += 1
         return GroupShield(tuple(group), (r0, c0), local, sh, tuple((c,) for c in cells))
