@@ -19,7 +19,9 @@ goals may mention primed variables. Heuristics (Firman, Maoz & Ringert 2020):
   as ``Z`` violates the initial condition;
 - *simultaneous conjunction and abstraction* with partitioned relations, and
   the per-``Y``-iteration term ``\\E y'. sys_trans & (goal | Y')`` computed once
-  and shared by all ``X`` iterations.
+  and shared by all ``X`` iterations;
+- *memoised cpre* (JTLV form): within one goal pass the controllable
+  predecessor of a state set is computed once per distinct set.
 
 The ``Y``/``X`` layers of the final iteration are kept: they are what
 :mod:`mbds_formal.games.strategy` builds the strategy from.
@@ -100,6 +102,20 @@ def solve_gr1(
     # smaller operands per step, same winning region and usable layers.
     nxt = set(ctx.bits(game.env_vars + game.sys_vars, primed=True))
     state_goals = not game.moore and not any(set(bdd.support(u)) & nxt for u in [*goals, *assums])
+    # cpre of a state set, memoised by its node within one goal pass: the same
+    # sets recur (cpre(z) for live_s and the first X iterate, X iterates that
+    # several assumptions or Y iterations share; 40% of the calls on
+    # synt15_20 and jcss12_4 repeat one); canonicity makes the node a sound
+    # key. The memo is cleared per pass: keeping the sets alive longer makes
+    # dynamic reordering slower than the hits save.
+    cpre_memo: dict[BDDNode, StateBDD] = {}
+
+    def cpre_of(states: StateBDD) -> StateBDD:
+        r = cpre_memo.get(states)
+        if r is None:
+            r = cpre_memo[states] = game.cpre(ctx.prime(states))
+        return r
+
     z = inv
     memo: dict[tuple[int, int, int], StateBDD] = {}
     last_r: dict[int, int] = {}
@@ -110,10 +126,11 @@ def solve_gr1(
     n_x_iters = 0
     complete = True
     while unchanged < m:
+        cpre_memo.clear()
         zp = ctx.prime(z)
         live = goals[j] & zp
         if state_goals:
-            live_s = goals[j] & game.cpre(zp)
+            live_s = goals[j] & cpre_of(z)
         y = bdd.false
         r = 0
         lay: list[Layer] = []
@@ -122,7 +139,7 @@ def solve_gr1(
             if state_goals:
                 # cpre(false) is not empty where the environment has no legal move,
                 # so it is computed even while y is still false
-                start_s = live_s | game.cpre(ctx.prime(y))
+                start_s = live_s | cpre_of(y)
                 a = None
             else:
                 a = game.sys_rel.and_exists(start) if not game.moore else None
@@ -136,7 +153,7 @@ def solve_gr1(
                 while True:
                     n_x_iters += 1
                     if state_goals:
-                        x_next = (start_s | (nj & game.cpre(ctx.prime(x)))) & z
+                        x_next = (start_s | (nj & cpre_of(x))) & z
                     else:
                         x_next = _x_step(game, a, start, nj, x) & z
                     if x_next == x:

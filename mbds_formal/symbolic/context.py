@@ -3,7 +3,10 @@
 A :class:`SymbolicContext` owns one BDD manager. Every declared variable (bool,
 ``lo..hi``, enum) gets current bits and a primed ("next") copy of each bit; the
 two copies are interleaved in the variable order (``x@0 x@0' x@1 x@1' ...``),
-the order under which transition relations stay small.
+the order under which transition relations stay small. On dd.cudd each pair
+``b, b'`` is also made a reordering group, so that dynamic reordering (sifting)
+moves the pair as one block: the interleaving survives reordering, renaming
+stays a swap of neighbours, and sifting has half the blocks to place.
 
 Domain invariants: a domain whose size is not a power of two leaves bit patterns
 that encode no value (``0..4`` in 3 bits leaves 5, 6, 7). :meth:`invariant`
@@ -112,6 +115,9 @@ class SymbolicContext:
         backend: ``"cudd"``, ``"autoref"`` or ``None`` (cudd when available).
         reordering: enable dynamic variable reordering in the manager.
         bdd: use this existing manager instead of creating one.
+        group_pairs: make every current/next bit pair a reordering group
+            (dd.cudd only). ``None`` (the default) groups when the context
+            creates its manager and leaves an existing ``bdd`` as it is.
     """
 
     def __init__(
@@ -120,10 +126,14 @@ class SymbolicContext:
         *,
         reordering: bool = False,
         bdd: BDDManager | None = None,
+        group_pairs: bool | None = None,
     ) -> None:
         self.bdd: BDDManager = (
             bdd if bdd is not None else new_manager(backend, reordering=reordering)
         )
+        if group_pairs is None:
+            group_pairs = bdd is None
+        self._group = bool(group_pairs) and hasattr(self.bdd, "group")
         self.vars: dict[str, FDVar] = {}
         self._bit_owner: dict[str, str] = {}
         self._inv: dict[tuple[str, bool], BDDNode] = {}
@@ -152,7 +162,10 @@ class SymbolicContext:
                     f"bit name {b} of {name} clashes with variable {self._bit_owner[b]}"
                 )
         for b, pb in zip(bits, pbits, strict=True):
+            fresh = b not in self.bdd.vars and pb not in self.bdd.vars
             self.bdd.declare(b, pb)
+            if self._group and fresh:
+                self.bdd.group({b: 2})  # type: ignore[attr-defined]
             self._bit_owner[b] = name
             self._bit_owner[pb] = name
             self._prime_map[b] = pb

@@ -23,10 +23,11 @@ from mbds_formal.ltl.ast import (
     UnOp,
     Var,
 )
-from mbds_formal.symbolic.backend import and_exists, backend_name
+from mbds_formal.symbolic.backend import and_exists, available_backends, backend_name
 from mbds_formal.symbolic.context import SymbolicContext
 from mbds_formal.symbolic.relation import PartitionedRelation
 
+BACKENDS_AVAILABLE = available_backends()
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
 
 
@@ -151,3 +152,27 @@ def test_partitioned_image_equals_monolithic(pairs):
         assert rel.and_exists(target) == ctx.bdd.exist(qv, mono & target)
         assert and_exists(ctx.bdd, mono, target, qv) == ctx.bdd.exist(qv, mono & target)
         assert backend_name(ctx.bdd) == backend
+
+
+def test_bit_pairs_stay_adjacent_under_reordering():
+    """On dd.cudd each current/next pair is a reordering group: sifting keeps it together."""
+    if "cudd" not in BACKENDS_AVAILABLE:
+        pytest.skip("dd.cudd not available")
+    ctx = SymbolicContext("cudd")
+    names = [f"v{k}" for k in range(8)]
+    for n in names:
+        ctx.declare(n, IntRange(0, 5), "sys")
+    bdd = ctx.bdd
+    # a function whose best order pulls far-apart bits together
+    u = bdd.true
+    for a, b in zip(names[:4], reversed(names[4:]), strict=True):
+        u &= ctx.compile(Cmp("=", Var(a), UnOp("X", Var(b))))
+    before = len(u)
+    bdd.reorder()
+    assert len(u) <= before
+    for b in ctx.bits():
+        assert abs(bdd.level_of_var(b) - bdd.level_of_var(b + "'")) == 1
+    # an existing manager is left as it is unless grouping is asked for
+    assert not SymbolicContext(bdd=bdd)._group
+    assert SymbolicContext(bdd=bdd, group_pairs=True)._group
+    assert not SymbolicContext("cudd", group_pairs=False)._group
