@@ -55,6 +55,7 @@ __all__ = [
     "parse_methods",
     "run_one",
     "run_experiment",
+    "read_results",
     "summarize",
     "write_results",
 ]
@@ -511,3 +512,41 @@ def write_results(results: Sequence[RunResult], out: Path, *, figures: bool = Tr
             _atomic_write(p, learning_figure([r for r in results if r.config.map == m], m))
             written.append(p)
     return written
+
+
+def read_results(folder: Path) -> list[RunResult]:
+    """Read back what :func:`write_results` wrote (``results.json`` and ``episodes.csv``).
+
+    Raises:
+        ExperimentError: a missing file or one of another schema.
+    """
+    try:
+        doc = json.loads((folder / "results.json").read_text(encoding="utf-8"))
+        rows = list(csv.DictReader((folder / "episodes.csv").open(encoding="utf-8")))
+    except (OSError, ValueError) as e:
+        raise ExperimentError(f"{folder}: cannot read the experiment results: {e}") from None
+    if doc.get("schema") != "mbds-experiment/1":
+        raise ExperimentError(f"{folder}/results.json: not an mbds experiment file")
+    results: dict[tuple[str, str, int], RunResult] = {}
+    for run in doc["runs"]:
+        cfg = RunConfig(**run["config"])
+        r = RunResult(config=cfg, solo_seconds=run["solo_seconds"], seconds=run["seconds"])
+        ev = run["eval"]
+        r.eval_return, r.eval_steps = ev["return"], ev["steps"]
+        r.eval_arrived, r.eval_collisions = ev["arrived"], ev["collisions"]
+        r.shield_counters = dict(run["shield_counters"])
+        results[(cfg.map, cfg.method, cfg.seed)] = r
+    for row in rows:
+        key = (row["map"], row["method"], int(row["seed"]))
+        results[key].episodes.append(
+            EpisodeRecord(
+                int(row["episode"]),
+                float(row["return"]),
+                int(row["collisions"]),
+                int(row["steps"]),
+                row["arrived"] == "1",
+                int(row["interventions"]),
+                float(row["seconds"]),
+            )
+        )
+    return list(results.values())

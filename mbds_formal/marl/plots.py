@@ -85,7 +85,8 @@ def learning_figure(results: Sequence[RunResult], title: str) -> bytes:
                     )
                 )
             color = _COLORS.get(method)
-            ax.plot(x, mean, label=method.upper(), color=color, lw=1.5)
+            style = "--" if method.endswith("+cs") else "-"  # CS often coincides with DS
+            ax.plot(x, mean, style, label=method.upper(), color=color, lw=1.5)
             ax.fill_between(x, mean - dev, mean + dev, color=color, alpha=0.15, lw=0)
     for ax, (_, name) in zip(axes, panels, strict=True):
         ax.set_title(name)

@@ -120,3 +120,23 @@ def test_demo_tiny(tmp_path, capsys):
     assert "joint proposals: safe" in text
     assert "CQ+DS  collisions during learning     0" in text
     assert (out / "ISR.png").exists() and (out / "ISR.ltl").exists()
+
+
+def test_results_read_back(tmp_path):
+    from mbds_formal.marl.experiment import read_results, write_results
+
+    runs = [run_one(_cfg(m, episodes=3, agents=2)) for m in ("cq", "cq+fs")]
+    write_results(runs, tmp_path, figures=False)
+    back = read_results(tmp_path)
+    assert [r.config for r in back] == [r.config for r in runs]
+    for a, b in zip(runs, back, strict=True):
+        assert [(e.ret, e.steps, e.arrived) for e in a.episodes] == [
+            (e.ret, e.steps, e.arrived) for e in b.episodes
+        ]
+        assert (a.collisions, a.best_steps, a.eval_steps) == (
+            b.collisions,
+            b.best_steps,
+            b.eval_steps,
+        )
+    with pytest.raises(ExperimentError, match="cannot read"):
+        read_results(tmp_path / "nothing")

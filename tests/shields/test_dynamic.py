@@ -6,7 +6,7 @@ from __future__ import annotations
 import itertools
 
 import pytest
-from hypothesis import settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import initialize, rule
 
@@ -14,6 +14,7 @@ from mbds_formal.envs.abstraction import joint_actions
 from mbds_formal.envs.gridmap import parse_map
 from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbstraction
 from mbds_formal.errors import ShieldError
+from mbds_formal.shields.centralized import CentralizedShielding
 from mbds_formal.shields.check import check_shielding
 from mbds_formal.shields.dynamic import DynamicShielding, LocalGridAbstraction, cluster_agents
 from mbds_formal.shields.kstep import ShieldGame
@@ -190,3 +191,26 @@ def test_bdd_decide_equals_nearest_over_enumeration(monkeypatch):
         assert gs.decide(base, 0, cells, p) == want, p
         monkeypatch.setattr(dyn, "ENUMERATE_UP_TO", 4)
         assert want in ok
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+def test_dynamic_decides_as_centralized(data):
+    """With the default radius 2k, a dynamic group holds every agent that can interact with
+    its members within the horizon, so dynamic and centralized shielding execute the same
+    joint actions (the gridworld experiment's CQ+DS and CQ+CS runs coincide)."""
+    grid = parse_map("grid\n......\n.#..#.\n......\n..#...\n")
+    n = data.draw(st.integers(2, 3), label="agents")
+    k = data.draw(st.integers(1, 2), label="k")
+    ab = GridworldAbstraction(grid, n)
+    cells = data.draw(st.permutations(list(grid.free_cells)).map(lambda c: c[:n]), label="cells")
+    state = ab.state_of_cells(cells)
+    dyn, cen = DynamicShielding(ab, k), CentralizedShielding(ab, k)
+    dyn.reset(state)
+    cen.reset(state)
+    for _ in range(8):
+        proposal = tuple(data.draw(st.lists(st.integers(0, 4), min_size=n, max_size=n)))
+        out_d, flags_d = dyn.step(state, proposal)
+        out_c, flags_c = cen.step(state, proposal)
+        assert (out_d, flags_d) == (out_c, flags_c), (state, proposal)
+        state = next(iter(ab.successors(state, out_d)))
