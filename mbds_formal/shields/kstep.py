@@ -81,7 +81,6 @@ from mbds_formal.symbolic.backend import (
     BackendName,
     BDDManager,
     BDDNode,
-    available_backends,
     new_manager,
 )
 from mbds_formal.symbolic.context import StateBDD, SymbolicContext
@@ -182,25 +181,10 @@ def nearest_by_search(
 def small_manager(
     backend: BackendName | None = None, memory_estimate: int = 32 << 20
 ) -> BDDManager:
-    """A BDD manager sized for a small game.
-
-    ``dd.cudd``'s default manager reserves memory for a 1 GiB workload, which costs
-    several milliseconds per manager (and about 9 MB): too much for the many small
-    group shields of dynamic and factored shielding, which own one manager each.
-    With cudd this makes one with ``memory_estimate`` bytes and a small initial
-    cache (CUDD still grows its tables on demand); other backends: their default.
-    """
-    if backend is None:
-        names = available_backends()
-        backend = names[0] if names else None
-    if backend != "cudd":
-        return new_manager(backend)
-    import dd.cudd as mod
-
-    cache = 1 << max(10, min(18, (memory_estimate >> 11).bit_length()))
-    bdd = mod.BDD(memory_estimate=memory_estimate, initial_cache_size=cache)
-    bdd.configure(reordering=False)
-    return bdd  # type: ignore[no-any-return]
+    """A BDD manager sized for a small game (the many group shields of dynamic and
+    factored shielding own one manager each): :func:`new_manager` with
+    ``memory_estimate`` bytes (cudd; other backends: their default)."""
+    return new_manager(backend, memory_estimate=memory_estimate)
 
 
 # ---------------------------------------------------------------- specs

@@ -79,7 +79,12 @@ def available_backends() -> list[BackendName]:
     return out
 
 
-def new_manager(backend: BackendName | None = None, *, reordering: bool = False) -> BDDManager:
+def new_manager(
+    backend: BackendName | None = None,
+    *,
+    reordering: bool = False,
+    memory_estimate: int | None = None,
+) -> BDDManager:
     """A fresh BDD manager.
 
     Args:
@@ -87,6 +92,11 @@ def new_manager(backend: BackendName | None = None, *, reordering: bool = False)
             imports, else ``dd.autoref``.
         reordering: enable dynamic variable reordering (off by default, so that
             the interleaved order chosen by the caller is kept).
+        memory_estimate: cudd only: bytes to size the manager for, with a small
+            initial cache (CUDD still grows its tables on demand). ``dd.cudd``'s
+            default reserves memory for a 1 GiB workload, which costs several
+            milliseconds per manager: too much for many small games. Ignored by
+            autoref.
 
     Raises:
         BackendError: the requested backend does not import.
@@ -103,7 +113,11 @@ def new_manager(backend: BackendName | None = None, *, reordering: bool = False)
             raise BackendError(
                 "dd.cudd is not available; use --backend autoref or install dd with CUDD"
             ) from e
-        bdd = mod.BDD()
+        if memory_estimate is None:
+            bdd = mod.BDD()
+        else:
+            cache = 1 << max(10, min(18, (memory_estimate >> 11).bit_length()))
+            bdd = mod.BDD(memory_estimate=memory_estimate, initial_cache_size=cache)
     elif backend == "autoref":
         import dd.autoref as mod2
 
