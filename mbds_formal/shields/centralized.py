@@ -112,6 +112,11 @@ class CentralizedShielding:
         self.interventions += sum(flags)
         return out, flags
 
+    def counters(self) -> dict[str, int]:
+        """Recomputations (shields synthesized) and interventions so far, as the other
+        schemes report theirs."""
+        return {"recomputes": self.recomputations, "interventions": self.interventions}
+
     # the closed-loop checker branches on the manager's state through these
     def snapshot(self) -> tuple[KStepShield | None, int]:
         """The manager's state (hashable, cheap): the current shield and its time."""

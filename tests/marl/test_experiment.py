@@ -31,6 +31,8 @@ def test_centralized_run_never_collides():
     # centralized shielding over 4 agents is slow (that is the point); 2 agents keep it short
     r = run_one(_cfg("cq+cs", agents=2, episodes=3))
     assert r.collisions == 0 and r.eval_collisions == 0
+    assert r.shield_counters["interventions"] >= r.interventions
+    assert r.shield_counters["recomputes"] >= 1
 
 
 def test_unshielded_learning_collides():
