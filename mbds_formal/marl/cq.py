@@ -62,7 +62,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mbds_formal.marl.learners import N_ACTIONS, JointState, train_solo, welch_t_test
+from mbds_formal.marl.learners import (
+    N_ACTIONS,
+    JointState,
+    TabularLearner,
+    train_solo,
+    welch_t_test,
+)
 
 __all__ = ["CQConfig", "CQLearner"]
 
@@ -127,7 +133,7 @@ class CQConfig:
             raise ValueError(f"margin must be >= 0, not {self.margin}")
 
 
-class CQLearner:
+class CQLearner(TabularLearner):
     """CQ-learning for all agents of an experiment (implements ``Learner`` and ``SoloLearner``).
 
     Args:
@@ -157,14 +163,8 @@ class CQLearner:
         rng: np.random.Generator,
         n_actions: int = N_ACTIONS,
     ) -> None:
-        if n_agents < 1 or n_cells < 1 or n_actions < 1:
-            raise ValueError(f"bad sizes: {n_agents} agents, {n_cells} cells, {n_actions} actions")
+        super().__init__(n_agents, n_cells, n_actions, rng)
         self.config = config or CQConfig()
-        self.n_agents = n_agents
-        self.n_cells = n_cells
-        self.n_actions = n_actions
-        self.rng = rng
-        self.q = np.zeros((n_agents, n_cells, n_actions))
         self.q_joint: list[dict[JointState, np.ndarray]] = [{} for _ in range(n_agents)]
         self.marked: list[set[int]] = [set() for _ in range(n_agents)]
         self.mark_log: list[tuple[int, int, int, float]] = []

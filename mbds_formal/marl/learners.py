@@ -44,6 +44,7 @@ __all__ = [
     "SoloLearner",
     "QConfig",
     "IndependentQ",
+    "TabularLearner",
     "train_solo",
     "greedy_rollout",
     "WelchResult",
@@ -150,7 +151,27 @@ class QConfig:
             raise ValueError(f"epsilon_decay must be in (0, 1], not {self.epsilon_decay}")
 
 
-class IndependentQ:
+class TabularLearner:
+    """The sizes, the generator and the zero local tables ``q[agent, cell, action]`` that
+    the tabular learners share (:class:`IndependentQ`, CQ-learning).
+
+    Raises:
+        ValueError: a size below 1.
+    """
+
+    def __init__(
+        self, n_agents: int, n_cells: int, n_actions: int, rng: np.random.Generator
+    ) -> None:
+        if n_agents < 1 or n_cells < 1 or n_actions < 1:
+            raise ValueError(f"bad sizes: {n_agents} agents, {n_cells} cells, {n_actions} actions")
+        self.n_agents = n_agents
+        self.n_cells = n_cells
+        self.n_actions = n_actions
+        self.rng = rng
+        self.q = np.zeros((n_agents, n_cells, n_actions))
+
+
+class IndependentQ(TabularLearner):
     """Independent Q-learning: agent ``i`` learns ``Q_i[own_cell, action]``, ignoring the others.
 
     Args:
@@ -174,14 +195,8 @@ class IndependentQ:
         rng: np.random.Generator,
         n_actions: int = N_ACTIONS,
     ) -> None:
-        if n_agents < 1 or n_cells < 1 or n_actions < 1:
-            raise ValueError(f"bad sizes: {n_agents} agents, {n_cells} cells, {n_actions} actions")
+        super().__init__(n_agents, n_cells, n_actions, rng)
         self.config = config or QConfig()
-        self.n_agents = n_agents
-        self.n_cells = n_cells
-        self.n_actions = n_actions
-        self.rng = rng
-        self.q = np.zeros((n_agents, n_cells, n_actions))
         self.epsilon = [self.config.epsilon] * n_agents
 
     # -- helpers
