@@ -36,6 +36,7 @@ from mbds_formal.shields.local import (
     GroupShield,
     GroupShieldFactory,
     LocalGridAbstraction,
+    agent_cells,
     reachable_cells,
 )
 from mbds_formal.symbolic.backend import BackendName
@@ -200,11 +201,7 @@ class DynamicShielding:
 
     # ------------------------------------------------------------ Algorithm 1
     def _cells(self, state: State) -> list[int]:
-        if len(state) != self.abstraction.n_agents:
-            raise ShieldError(
-                f"a state of {len(state)} agents for {self.abstraction.n_agents} agents"
-            )
-        return [int(s[0]) for s in state]
+        return agent_cells(self.abstraction, state)
 
     def clusters(self, state: State) -> list[Group]:
         """The groups of ``state`` (clustering phase)."""

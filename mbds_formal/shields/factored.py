@@ -49,6 +49,7 @@ from mbds_formal.envs.gridworld import STAY, GridworldAbstraction
 from mbds_formal.errors import ShieldError
 from mbds_formal.shields.dynamic import GroupShield, GroupShieldFactory
 from mbds_formal.shields.kstep import nearest_by_search
+from mbds_formal.shields.local import agent_cells
 from mbds_formal.symbolic.backend import BackendName
 
 __all__ = ["FactoredShielding"]
@@ -129,11 +130,7 @@ class FactoredShielding:
 
     # ------------------------------------------------------------ shields
     def _cells(self, state: State) -> list[int]:
-        if len(state) != self.abstraction.n_agents:
-            raise ShieldError(
-                f"a state of {len(state)} agents for {self.abstraction.n_agents} agents"
-            )
-        return [int(s[0]) for s in state]
+        return agent_cells(self.abstraction, state)
 
     def _handled(self, cells: list[int]) -> dict[Region, Group]:
         out: dict[Region, list[int]] = {}
@@ -270,9 +267,7 @@ class FactoredShielding:
             reg: self._robust(reg, group, gs, t, cells)
             for reg, (group, gs, t) in self.shields.items()
         }
-        stays = {
-            reg: (STAY,) * len(self.shields[reg][0]) in cands for reg, cands in robust.items()
-        }
+        stays = {reg: (STAY,) * len(self.shields[reg][0]) in cands for reg, cands in robust.items()}
         sets: list[set[int]] = [set() for _ in cells]
         for reg, (group, _gs, _t) in self.shields.items():
             others = [r for r in robust if r != reg]

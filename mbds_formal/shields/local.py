@@ -46,6 +46,7 @@ __all__ = [
     "GroupShield",
     "GroupShieldFactory",
     "reachable_cells",
+    "agent_cells",
     "interaction_order",
     "ENUMERATE_UP_TO",
 ]
@@ -53,6 +54,17 @@ __all__ = [
 Offset = tuple[int, int]
 _DELTA = {0: (0, 0), UP: (-1, 0), DOWN: (1, 0), LEFT: (0, -1), RIGHT: (0, 1)}
 _OPPOSITE = {UP: DOWN, DOWN: UP, LEFT: RIGHT, RIGHT: LEFT}
+
+
+def agent_cells(base: GridworldAbstraction, state: State) -> list[int]:
+    """The cell index of every agent in a gridworld state over all agents.
+
+    Raises:
+        ShieldError: a state of another number of agents.
+    """
+    if len(state) != base.n_agents:
+        raise ShieldError(f"a state of {len(state)} agents for {base.n_agents} agents")
+    return [int(s[0]) for s in state]
 
 
 def reachable_cells(base: GridworldAbstraction, cell: int, k: int) -> dict[int, int]:
