@@ -16,7 +16,7 @@ from pathlib import Path
 
 from mbds_formal.errors import FormatError, GameError
 from mbds_formal.games.arena import GR1Game, InitMode
-from mbds_formal.games.slugs import game_from_sections
+from mbds_formal.games.slugs import SECTIONS, game_from_sections
 from mbds_formal.ltl.ast import (
     AP,
     Arith,
@@ -35,16 +35,6 @@ from mbds_formal.symbolic.context import SymbolicContext
 
 __all__ = ["read_structuredslugs", "parse_structuredslugs"]
 
-_SECTIONS = (
-    "[INPUT]",
-    "[OUTPUT]",
-    "[ENV_INIT]",
-    "[SYS_INIT]",
-    "[ENV_TRANS]",
-    "[SYS_TRANS]",
-    "[ENV_LIVENESS]",
-    "[SYS_LIVENESS]",
-)
 _TOKEN = re.compile(r"\s*(<->|->|<=|>=|!=|[()!&|^=<>+\-]|[A-Za-z_][\w.@]*'?|\d+)")
 _DECL = re.compile(r"^([A-Za-z_][\w.@]*)(?:\s*:\s*(-?\d+)\s*\.\.\.?\s*(-?\d+))?$")
 
@@ -196,7 +186,7 @@ def parse_structuredslugs(
     section: str | None = None
     env: list[str] = []
     sys_: list[str] = []
-    out: dict[str, list] = {s: [] for s in _SECTIONS[2:]}
+    out: dict[str, list] = {s: [] for s in SECTIONS[2:]}
     for lineno, raw in enumerate(text.splitlines(), 1):
         line = raw.strip()
         if not line or line.startswith("#"):
@@ -207,7 +197,7 @@ def parse_structuredslugs(
             return FormatError(msg, file=filename, line=lineno, column=c, source=raw)
 
         if line.startswith("["):
-            if line not in _SECTIONS:
+            if line not in SECTIONS:
                 raise err(f"unknown section {line}")
             section = line
             continue
