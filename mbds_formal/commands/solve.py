@@ -3,8 +3,11 @@
 Prints ``realizable`` or ``unrealizable`` and exits 0 or 1 (2 on bad input).
 ``--strategy`` writes the strategy (enumerated from the initial states) as JSON
 with domain values, Graphviz DOT, or slugs' ``--explicitStrategy --jsonOutput``
-schema. ``--counter-strategy`` prints, for an unrealizable game, a short trace
-of how the environment wins.
+schema. ``--counter-strategy`` prints, for an unrealizable game, a short play of
+the environment's counter-strategy against the system's first legal moves: it
+ends where the system has no legal move, or in a loop that the environment can
+repeat forever, on which it meets all its assumptions while a system goal
+(named by its index) never holds.
 """
 
 from __future__ import annotations
@@ -33,7 +36,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:  # noqa: ANN001 - argpars
     p.add_argument(
         "--counter-strategy",
         action="store_true",
-        help="if unrealizable, print a short trace of how the environment wins",
+        help=(
+            "if unrealizable, print a play of the environment's counter-strategy: up to a "
+            "dead end of the system, or a loop on which a system goal never holds"
+        ),
     )
     p.add_argument("--backend", choices=("cudd", "autoref"), default=None, help="BDD backend")
     p.add_argument(

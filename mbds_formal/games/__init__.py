@@ -1,7 +1,15 @@
 """games stage: one arena type, and the solvers, strategies and formats over it."""
 
 from mbds_formal.games.arena import GameSpec, GR1Game, InitMode, build_game
-from mbds_formal.games.counter import counter_trace, env_attractor_layers
+from mbds_formal.games.counter import (
+    CounterStrategy,
+    EnvLayer,
+    counter_trace,
+    env_attractor_layers,
+    env_winning_layers,
+    env_winning_region,
+    extract_counter_strategy,
+)
 from mbds_formal.games.gr1 import GR1Result, Layer, solve_gr1
 from mbds_formal.games.safety import attractor, attractor_layers, bounded_safety, safety_winning
 from mbds_formal.games.slugs import parse_slugsin, read_slugsin, write_slugsin
@@ -37,6 +45,11 @@ __all__ = [
     "strategy_to_slugs_json",
     "counter_trace",
     "env_attractor_layers",
+    "CounterStrategy",
+    "EnvLayer",
+    "env_winning_layers",
+    "env_winning_region",
+    "extract_counter_strategy",
     "read_slugsin",
     "parse_slugsin",
     "write_slugsin",

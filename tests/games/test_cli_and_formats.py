@@ -40,6 +40,21 @@ c
 | ! a' b'
 """
 
+# the system may grant only when requested, and must grant and release infinitely often
+LIVE = """\
+[INPUT]
+req
+[OUTPUT]
+grant
+[SYS_TRANS]
+| ! grant' req'
+[ENV_LIVENESS]
+! req
+[SYS_LIVENESS]
+! grant
+grant
+"""
+
 COUNTER = """\
 # a counter the system steps towards the requested value
 [INPUT]
@@ -78,6 +93,26 @@ def test_solve_cli_unrealizable_and_counter(tmp_path, capsys):
     out = capsys.readouterr().out
     assert out.startswith("unrealizable\n")
     assert "system has no legal move" in out
+
+
+def test_solve_cli_counter_strategy_liveness(tmp_path, capsys):
+    """The environment never requests: the system can stay safe but never grant."""
+    f = tmp_path / "live.slugsin"
+    f.write_text(LIVE)
+    assert main(["solve", str(f), "--counter-strategy"]) == 1
+    out = capsys.readouterr().out
+    assert out == (
+        "unrealizable\n"
+        "counter-strategy (environment wins):\n"
+        "  initial inputs: req=0 (no winning initial outputs)\n"
+        "  system picks grant=0\n"
+        "  the environment blocks system goal 1; the system answers with its first legal move:\n"
+        "  0: req=0, grant=0  --env req=0, sys grant=0-->\n"
+        "  1: req=0, grant=0  back at step 0: step 0 repeats forever; system goal 1 never "
+        "holds on the loop, every environment assumption holds on it\n"
+    )
+    assert main(["solve", str(f)]) == 1  # without the flag: the verdict only
+    assert capsys.readouterr().out == "unrealizable\n"
 
 
 def test_solve_cli_bad_input(tmp_path, capsys):
