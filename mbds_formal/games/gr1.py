@@ -93,6 +93,9 @@ def solve_gr1(
         reorder = "first" if backend_name(bdd) == "cudd" else "never"
     if reorder in ("first", "always"):
         bdd.configure(reordering=True)
+    # The relations are clustered here, while sifting is on, so that the
+    # first orders are chosen around them and not around the first iterates.
+    game.env_rel, game.sys_rel  # noqa: B018 - cached properties, built for their effect
     inv = game.state_invariant
     goals, assums = game.goals, game.assumptions
     not_assums = [~a for a in assums]

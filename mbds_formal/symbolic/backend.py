@@ -79,6 +79,14 @@ def available_backends() -> list[BackendName]:
     return out
 
 
+#: How much a BDD may grow while CUDD sifts one variable before it stops moving it
+#: (CUDD's default is 1.2). Tighter sifting is cheaper and, on the GR(1) corpus,
+#: leaves better orders: ``mbds bench gr1`` with 1.05 against 1.2 solved genbuf_50
+#: in 6.5 s against 40 s and genbuf_60 in 27 s against 43 s, and lost at most 2x
+#: elsewhere (jcss12_6..8, synt15_20); see docs/benchmarks.md.
+SIFT_MAX_GROWTH = 1.05
+
+
 def new_manager(
     backend: BackendName | None = None,
     *,
@@ -124,6 +132,8 @@ def new_manager(
         bdd = mod2.BDD()
     else:
         raise BackendError(f"unknown BDD backend {backend!r}; choose cudd or autoref")
+    if backend == "cudd":
+        bdd.configure(max_growth=SIFT_MAX_GROWTH)
     bdd.configure(reordering=reordering)
     return bdd  # type: ignore[no-any-return]
 
