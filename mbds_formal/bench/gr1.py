@@ -23,8 +23,12 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-__all__ = ["run_gr1_bench", "format_gr1_markdown", "main"]
+if TYPE_CHECKING:
+    from mbds_formal.games.arena import GR1Game
+
+__all__ = ["run_gr1_bench", "format_gr1_markdown", "main", "omega_automaton"]
 
 TOOLS = ("ours", "omega", "slugs")
 
@@ -144,20 +148,26 @@ def _worker_ours(path: str, strategy: bool) -> dict:
     }
 
 
-def _worker_omega(path: str, strategy: bool) -> dict:
-    import io
-    from contextlib import redirect_stdout
+def omega_automaton(text: str, *, filename: str = "<slugsin>") -> tuple[Any, GR1Game]:
+    """``.slugsin`` text as an ``omega.symbolic.temporal.Automaton`` with slugs' semantics.
 
-    from omega.games import gr1 as ogr1
+    The text is read with our reader into omega's own BDD manager (the variable
+    names are the slugs names), so the returned game and the automaton share
+    one manager and their BDDs compare directly. Liveness lines must be state
+    predicates (omega's goals do not mention primed variables).
+
+    Raises:
+        FormatError: the text is not valid ``.slugsin``.
+        ImportError: omega is not installed (``pip install 'mbds-formal[bench]'``).
+    """
     from omega.symbolic import temporal as trl
 
-    from mbds_formal.games.slugs import read_slugsin
-    from mbds_formal.symbolic.backend import peak_nodes
+    from mbds_formal.games.slugs import parse_slugsin
     from mbds_formal.symbolic.context import SymbolicContext
 
     names = []
     section = None
-    for raw in Path(path).read_text().splitlines():
+    for raw in text.splitlines():
         line = raw.strip()
         if line.startswith("["):
             section = line
@@ -168,7 +178,7 @@ def _worker_omega(path: str, strategy: bool) -> dict:
     aut.varlist["env"] = [n for n, s in names if s == "[INPUT]"]
     aut.varlist["sys"] = [n for n, s in names if s == "[OUTPUT]"]
     ctx = SymbolicContext(bdd=aut.bdd)
-    game = read_slugsin(path, ctx=ctx)
+    game = parse_slugsin(text, ctx=ctx, filename=filename)
     bdd = aut.bdd
     env_action, sys_action = bdd.true, bdd.true
     for u in game.env_trans:
@@ -184,6 +194,19 @@ def _worker_omega(path: str, strategy: bool) -> dict:
     aut.qinit = r"\A \E"
     aut.moore = False
     aut.plus_one = False
+    return aut, game
+
+
+def _worker_omega(path: str, strategy: bool) -> dict:
+    import io
+    from contextlib import redirect_stdout
+
+    from omega.games import gr1 as ogr1
+
+    from mbds_formal.symbolic.backend import peak_nodes
+
+    aut, _ = omega_automaton(Path(path).read_text(encoding="utf-8"), filename=path)
+    bdd = aut.bdd
     t0 = time.perf_counter()
     with redirect_stdout(io.StringIO()):
         z, yij, xijk = ogr1.solve_streett_game(aut)

@@ -69,7 +69,17 @@ def _formulas(atoms, max_leaves=5):
 
 
 @st.composite
-def game_specs(draw, *, moore: bool | None = False, liveness: bool = True, small: bool = False):
+def game_specs(
+    draw,
+    *,
+    moore: bool | None = False,
+    liveness: bool = True,
+    small: bool = False,
+    state_goals: bool = False,
+    init: str | None = None,
+):
+    """Random games; ``state_goals`` keeps liveness over current variables only,
+    ``init`` fixes the initial-state quantification (else it is drawn)."""
     variables = VARS_SMALL if small else VARS_FULL
     cur = _atoms(variables, False, False)
     env_next = _atoms(variables, True, False)
@@ -77,15 +87,18 @@ def game_specs(draw, *, moore: bool | None = False, liveness: bool = True, small
     env_trans = draw(st.lists(_formulas(env_next), max_size=2))
     sys_trans = draw(st.lists(_formulas(all_next), max_size=3))
     if liveness:
-        env_j = draw(st.lists(_formulas(st.one_of(cur, env_next), 3), max_size=2))
-        sys_j = draw(st.lists(_formulas(st.one_of(cur, all_next), 3), max_size=2))
+        env_goal_atoms = cur if state_goals else st.one_of(cur, env_next)
+        sys_goal_atoms = cur if state_goals else st.one_of(cur, all_next)
+        env_j = draw(st.lists(_formulas(env_goal_atoms, 3), max_size=2))
+        sys_j = draw(st.lists(_formulas(sys_goal_atoms, 3), max_size=2))
     else:
         env_j, sys_j = [], []
     env_init = draw(_formulas(_atoms([v for v in variables if v[2] == "env"], False, False), 3))
     sys_init = draw(_formulas(cur, 3))
     if moore is None:
         moore = draw(st.booleans())
-    init = draw(st.sampled_from(["forall_exists", "forall", "exists"]))
+    if init is None:
+        init = draw(st.sampled_from(["forall_exists", "forall", "exists"]))
     # X applied to a whole formula is another way to write next values
     if draw(st.booleans()) and sys_trans:
         sys_trans[0] = BinOp("|", sys_trans[0], UnOp("X", draw(_formulas(cur, 2))))
