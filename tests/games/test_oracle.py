@@ -29,7 +29,8 @@ from tests.games.gamegen import game_specs
 
 from .conftest import BACKENDS
 
-SETTINGS = settings(max_examples=120, deadline=None, suppress_health_check=list(HealthCheck))
+# 400 random games per property (about 1600 in this file): the oracle suite CI runs
+SETTINGS = settings(max_examples=400, deadline=None, suppress_health_check=list(HealthCheck))
 SAFE = Cmp("<=", Var("k"), Int(3))
 
 
