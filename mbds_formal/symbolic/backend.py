@@ -81,9 +81,9 @@ def available_backends() -> list[BackendName]:
 
 #: How much a BDD may grow while CUDD sifts one variable before it stops moving it
 #: (CUDD's default is 1.2). Tighter sifting is cheaper and, on the GR(1) corpus,
-#: leaves better orders: ``mbds bench gr1`` with 1.05 against 1.2 solved genbuf_50
-#: in 6.5 s against 40 s and genbuf_60 in 27 s against 43 s, and lost at most 2x
-#: elsewhere (jcss12_6..8, synt15_20); see docs/benchmarks.md.
+#: leaves better orders: our GR(1) solver alone over the corpus, with 1.05 against
+#: 1.2, solved genbuf_50 in 6.5 s against 40 s and genbuf_60 in 27 s against 43 s,
+#: and lost at most 2x elsewhere (jcss12_6..8, synt15_20); see docs/benchmarks.md.
 SIFT_MAX_GROWTH = 1.05
 
 
