@@ -43,7 +43,8 @@ class GR1Game:
     ``env_trans`` and ``sys_trans`` are conjunctive partitions (lists of BDDs).
     The domain invariants of the next-state copies are added by the arena
     itself, so a relation never lets a player pick a bit pattern outside the
-    domain.
+    domain. ``goal_names`` optionally says, per ``sys_justice`` entry, where it
+    was written (``file:line: text``); counter-strategy traces quote it.
     """
 
     ctx: SymbolicContext
@@ -58,6 +59,7 @@ class GR1Game:
     moore: bool = False
     init: InitMode = "forall_exists"
     cluster_nodes: int = 2000
+    goal_names: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.validate()
@@ -72,6 +74,10 @@ class GR1Game:
                 raise GameError(f"unknown variable {n}")
         if set(self.env_vars) & set(self.sys_vars):
             raise GameError("a variable cannot belong to both players")
+        if self.goal_names and len(self.goal_names) != len(self.sys_justice):
+            raise GameError(
+                f"{len(self.goal_names)} goal names for {len(self.sys_justice)} system goals"
+            )
         x, y = set(ctx.bits(self.env_vars)), set(ctx.bits(self.sys_vars))
         xp, yp = (
             set(ctx.bits(self.env_vars, primed=True)),

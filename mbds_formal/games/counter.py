@@ -389,7 +389,7 @@ def counter_trace(result: GR1Result, *, max_steps: int = 20, wide: int = 6) -> s
     if compact:
         how += " (moves list only the variables that change)"
     lines.append(
-        f"  the environment blocks system goal {mem[0]}; {how}:"
+        f"  the environment blocks {_goal_label(g, mem[0])}; {how}:"
         if has_goals
         else f"  the environment forces a dead end; {how}:"
     )
@@ -451,13 +451,18 @@ def counter_trace(result: GR1Result, *, max_steps: int = 20, wide: int = 6) -> s
         note = ""
         if cs.rank(nxt) < cs.rank(state):
             if has_goals:
-                note = f"  (a lower layer: now blocking system goal {new[0]})"
+                note = f"  (a lower layer: now blocking {_goal_label(g, new[0])})"
         elif has_assums and new[1] != mem[1]:
             note = f"  (environment assumption {mem[1]} met)"
         lines.append(at(step, state) + move + note)
         trans.append((state, nxt, mem))
         state, mem = nxt, new
     return "\n".join(lines) + "\n"
+
+
+def _goal_label(g: GR1Game, j: int) -> str:
+    """``system goal j``, with where it was written when the reader recorded it."""
+    return f"system goal {j} ({g.goal_names[j]})" if j < len(g.goal_names) else f"system goal {j}"
 
 
 def _loop_text(

@@ -179,7 +179,18 @@ def _build(ctx, filename, inputs, outputs, ins, outs, lines, init, moore) -> GR1
             else:
                 parsed[sec].extend(parts)
 
-    return game_from_sections(ctx, inputs, outputs, parsed, moore=moore, init=init)
+    names = [source_name(filename, n, raw) for n, raw in lines["[SYS_LIVENESS]"]]
+    return game_from_sections(
+        ctx, inputs, outputs, parsed, moore=moore, init=init, goal_names=names
+    )
+
+
+def source_name(filename: str, lineno: int, raw: str, width: int = 60) -> str:
+    """``file:line: text`` of a source line, the text cut to ``width`` characters."""
+    text = raw.strip()
+    if len(text) > width:
+        text = text[: width - 1] + "…"
+    return f"{filename}:{lineno}: {text}"
 
 
 def game_from_sections(
@@ -190,6 +201,7 @@ def game_from_sections(
     *,
     moore: bool,
     init: InitMode,
+    goal_names: list[str] | None = None,
 ) -> GR1Game:
     """The game of slugs-style sections: init lines conjoined, trans lines kept as parts."""
     bdd = ctx.bdd
@@ -212,6 +224,7 @@ def game_from_sections(
         sys_justice=sections["[SYS_LIVENESS]"],
         moore=moore,
         init=init,
+        goal_names=list(goal_names or []),
     )
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from mbds_formal.errors import FormatError, GameError
 from mbds_formal.games.arena import GR1Game, InitMode
-from mbds_formal.games.slugs import SECTIONS, game_from_sections
+from mbds_formal.games.slugs import SECTIONS, game_from_sections, source_name
 from mbds_formal.ltl.ast import (
     AP,
     Arith,
@@ -187,6 +187,7 @@ def parse_structuredslugs(
     env: list[str] = []
     sys_: list[str] = []
     out: dict[str, list] = {s: [] for s in SECTIONS[2:]}
+    names: list[str] = []
     for lineno, raw in enumerate(text.splitlines(), 1):
         line = raw.strip()
         if not line or line.startswith("#"):
@@ -228,7 +229,9 @@ def parse_structuredslugs(
                 source=raw,
             ) from None
         out[section].append(u)
+        if section == "[SYS_LIVENESS]":
+            names.append(source_name(filename, lineno, raw))
     try:
-        return game_from_sections(ctx, env, sys_, out, moore=moore, init=init)
+        return game_from_sections(ctx, env, sys_, out, moore=moore, init=init, goal_names=names)
     except GameError as e:
         raise FormatError(f"{e.message}", file=filename) from None

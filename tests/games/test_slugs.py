@@ -6,7 +6,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mbds_formal.errors import FormatError
+from mbds_formal.errors import FormatError, GameError
 from mbds_formal.games.arena import build_game
 from mbds_formal.games.gr1 import solve_gr1
 from mbds_formal.games.slugs import parse_slugsin, read_slugsin, write_slugsin
@@ -141,3 +141,20 @@ def test_manifest_lists_the_corpus():
     assert {p.stem for p in CORPUS} <= set(manifest["instances"])
     for name in SMALL:
         assert manifest["instances"][name]["expected"] == "realizable"
+
+
+def test_goal_names_say_where_goals_were_written():
+    game = parse_slugsin(BASIC, filename="basic.slugsin")
+    assert game.goal_names == ["basic.slugsin:22: b", "basic.slugsin:23: $ 2 ! b ? 0"]
+    long = BASIC.replace("[SYS_LIVENESS]\nb\n", "[SYS_LIVENESS]\n" + "& b " * 30 + "b\n")
+    name = parse_slugsin(long, filename="x").goal_names[0]
+    assert name.startswith("x:22: & b & b") and name.endswith("…")
+    assert len(name) == len("x:22: ") + 60
+
+
+def test_goal_names_must_match_goals():
+    from dataclasses import replace
+
+    game = parse_slugsin(BASIC)
+    with pytest.raises(GameError, match="2 goal names for 1 system goals"):
+        replace(game, sys_justice=game.sys_justice[:1])
