@@ -50,6 +50,7 @@ import numpy as np
 from mbds_formal.envs.gridmap import GridMap, parse_map
 from mbds_formal.envs.gridworld import GridworldAbstraction
 from mbds_formal.errors import FormatError, ShieldError
+from mbds_formal.shields.kstep import nearest_by_search
 
 __all__ = [
     "FORMAT",
@@ -99,34 +100,9 @@ def decode_action(code: int, m: int) -> tuple[int, ...]:
 def fast_nearest(
     proposal: tuple[int, ...], allowed: frozenset, ranks: Sequence[dict[int, int]]
 ) -> tuple[int, ...]:
-    """Same answer as :func:`mbds_formal.shields.kstep.nearest`, by search over changes.
-
-    Tries every way of changing 1, 2, .. agents and keeps the smallest key
-    (changed, non-stay changes, ranks) among the first size that hits ``allowed``.
-    """
-    if proposal in allowed:
-        return proposal
-    m = len(proposal)
-    for d in range(1, m + 1):
-        best: tuple | None = None
-        choice = None
-        for who in itertools.combinations(range(m), d):
-            alts = [[a for a in ranks[i] if a != proposal[i]] for i in who]
-            for pick in itertools.product(*alts):
-                cand = list(proposal)
-                for i, a in zip(who, pick, strict=True):
-                    cand[i] = a
-                c = tuple(cand)
-                if c in allowed:
-                    key = (
-                        sum(ranks[i][a] != 0 for i, a in zip(who, pick, strict=True)),
-                        tuple(ranks[i][a] for i, a in enumerate(c)),
-                    )
-                    if best is None or key < best:
-                        best, choice = key, c
-        if choice is not None:
-            return choice
-    raise ShieldError("no safe joint action")
+    """Same answer as :func:`mbds_formal.shields.kstep.nearest`, by search over changes
+    (:func:`mbds_formal.shields.kstep.nearest_by_search` with set membership)."""
+    return nearest_by_search(proposal, allowed.__contains__, ranks)
 
 
 @dataclass
