@@ -37,6 +37,7 @@ __all__ = [
     "cover",
     "guard_to_expr",
     "copy_guard",
+    "substitute_guard",
 ]
 
 StateId: TypeAlias = int
@@ -105,6 +106,36 @@ def copy_guard(
     var, lo, hi = _split(u)
     x = dst.var(rename[var])
     r = (x & copy_guard(hi, dst, rename, memo)) | (~x & copy_guard(lo, dst, rename, memo))
+    memo[key] = r
+    return r
+
+
+def substitute_guard(
+    u: BDDNode,
+    dst: BDDManager,
+    values: Mapping[str, BDDNode],
+    memo: dict[Any, BDDNode] | None = None,
+) -> BDDNode:
+    """The guard ``u`` with every atom variable ``v`` replaced by the BDD ``values[v]`` of
+    manager ``dst`` (Shannon expansion on ``u``'s nodes): how a product puts an automaton's
+    guards over the variables of the states it reads. ``memo`` may be shared between
+    calls on guards of one automaton with the same ``values``.
+    """
+    if memo is None:
+        memo = {}
+    src = u.bdd
+    if u == src.true:
+        return dst.true
+    if u == src.false:
+        return dst.false
+    key = int(u)
+    hit = memo.get(key)
+    if hit is not None:
+        return hit
+    var, lo, hi = _split(u)
+    x = values[var]
+    high = substitute_guard(hi, dst, values, memo)
+    r = (x & high) | (~x & substitute_guard(lo, dst, values, memo))
     memo[key] = r
     return r
 

@@ -36,6 +36,7 @@ Decisions other stages rely on:
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -135,8 +136,13 @@ class Spec:
         return [n for n, v in self.variables.items() if v.owner == "output"]
 
 
-def load_spec(path: str | Path) -> Spec:
+def load_spec(path: str | Path, params: Mapping[str, int] | None = None) -> Spec:
     """Read and parse a spec file.
+
+    Args:
+        path: the file.
+        params: values that replace the file's integer parameters of the same name
+            (``{"N": 2}`` for ``param N = 4``): the same spec for another agent count.
 
     Raises:
         SpecError: the file cannot be read, or is malformed (with its position).
@@ -145,16 +151,16 @@ def load_spec(path: str | Path) -> Spec:
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise SpecError(f"cannot read spec file: {e}", file=str(path)) from None
-    return parse_spec(text, str(path))
+    return parse_spec(text, str(path), params=params)
 
 
-def parse_spec(text: str, file: str = "<spec>") -> Spec:
-    """Parse and type-check a spec.
+def parse_spec(text: str, file: str = "<spec>", params: Mapping[str, int] | None = None) -> Spec:
+    """Parse and type-check a spec (``params``: see :func:`load_spec`).
 
     Raises:
         SpecError: with ``file:line:col``, the source line and a hint.
     """
-    return _SpecParser(text, file).run()
+    return _SpecParser(text, file, params).run()
 
 
 def _code_part(line: str) -> str:
@@ -176,8 +182,9 @@ def _code_part(line: str) -> str:
 
 
 class _SpecParser:
-    def __init__(self, text: str, file: str) -> None:
+    def __init__(self, text: str, file: str, params: Mapping[str, int] | None = None) -> None:
         self.file = file
+        self.overrides = dict(params or {})
         self.lines = text.splitlines()
         self.src = _Source(file, self.lines)
         self.spec = Spec(file=file)
@@ -285,6 +292,7 @@ class _SpecParser:
             raise p.err("missing value of the parameter", start, hint=f"param {name} = 4")
         value = p.const_int(p.expr(_ADD_BP), "a parameter value")
         p.expect_end()
+        value = self.overrides.get(name, value)
         self.declare(name, Pos(first + 1, m.start(1) + 1), "a parameter")
         self.spec.params[name] = self.scope.ints[name] = value
 

@@ -11,10 +11,20 @@ from mbds_formal.shields.dynamic import (
 )
 from mbds_formal.shields.factored import FactoredShielding
 from mbds_formal.shields.files import MealyMachine, ShieldFile, verify_machine
-from mbds_formal.shields.kstep import KStepShield, ShieldGame, nearest, spec_invariants
+from mbds_formal.shields.kstep import KStepShield, ShieldGame, nearest
+from mbds_formal.shields.obligations import (
+    CompiledSpec,
+    Obligation,
+    ObligationTracker,
+    compile_spec,
+)
 
 __all__ = [
     "CentralizedShielding",
+    "CompiledSpec",
+    "Obligation",
+    "ObligationTracker",
+    "compile_spec",
     "DynamicShielding",
     "FactoredShielding",
     "GroupShield",
@@ -30,6 +40,5 @@ __all__ = [
     "check_shielding",
     "cluster_agents",
     "nearest",
-    "spec_invariants",
     "verify_machine",
 ]

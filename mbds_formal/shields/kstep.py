@@ -1,15 +1,25 @@
-"""The k-step look-ahead shield (paper, Section 5).
+"""The k-step look-ahead shield (paper, Section 5): the product game ``G^k`` of ``A^S x A^e``.
 
-:class:`ShieldGame` is the product of a safety spec with a finite abstraction,
-for one group of agents, as a Mealy game: in every step the environment
-supplies the agents' state (the label ``l`` of the paper's ``Σ_I = L × A``)
-and the proposed joint action, the system — the shield — answers with the
-executed joint action (``Σ_O = A``). Variables:
+:class:`ShieldGame` is the product of a spec's safety automata ``A^S`` with a
+finite abstraction ``A^e``, for one group of agents, as a Mealy game: in every
+step the environment supplies the agents' state (the label ``l`` of the paper's
+``Σ_I = L × A``) and the proposed joint action, the system — the shield —
+answers with the executed joint action (``Σ_O = A``). The spec arrives as
+obligations (:mod:`mbds_formal.shields.obligations`), one per guarantee
+instance whose agents all lie in the group. Variables:
 
-- environment: the group's state variables (``pos{i}``), the proposals
-  (``act{i}_in``) and flags ``_bad0, _bad1 ..``, set when the last transition broke
-  part ``m`` of the transition invariant (e.g. agents 0 and 1 swapped cells);
+- environment: the group's state variables (``pos{i}``), the automaton state
+  ``_q{i}`` of every obligation ``i`` with memory (stepped on the labelling of
+  the next state: ``q' = δ(q, f(s'))``), the proposals (``act{i}_in``) and flags
+  ``_bad0, _bad1 ..``, set when the last transition broke part ``m`` of the
+  transition invariant (e.g. agents 0 and 1 swapped cells);
 - system: the executed actions (``act{i}``).
+
+Safe product states: the abstraction's own predicate (``builtin``), every
+invariant obligation, no flag set, and no automaton in its rejecting sink.
+Memoryless obligations need no automaton variable: an invariant is a state
+predicate, a one-step formula a transition flag, so invariant-only specs give
+the same game as before automata joined it.
 
 A game state ``(s, proposal, a, bad flags)`` is "the agents are in ``s`` and are
 about to execute ``a``"; the environment then picks ``s' ∈ T(s, a)`` (so
@@ -33,7 +43,8 @@ The tables are the same; the early layers are tiny (``R_0`` is one state), which
 is what makes groups of four or more agents affordable.
 
 Terminal condition (beyond the paper, ``terminal=True``): ``W_0`` is
-intersected with the controlled invariant of the unbounded safety game, so the
+intersected with the controlled invariant of the unbounded product game (over the
+abstraction's and the automata's states, not the abstraction's alone), so the
 play ends the horizon in a state from which safety can be kept forever; every
 later recomputation is then feasible. Without it a shield can lead the agents
 into a state whose next shield has no safe action (shown in the tests).
@@ -53,6 +64,7 @@ import itertools
 from collections.abc import Callable, Sequence
 from functools import cached_property
 
+from mbds_formal.automata.safety import substitute_guard
 from mbds_formal.envs.abstraction import (
     FiniteAbstraction,
     Group,
@@ -65,18 +77,18 @@ from mbds_formal.games.arena import GR1Game
 from mbds_formal.games.safety import safety_winning
 from mbds_formal.ltl.ast import (
     AP,
-    Arith,
     BinOp,
     BoolDomain,
+    Bounded,
     Cmp,
+    Const,
     Formula,
+    IntRange,
     Not,
     UnOp,
-    Var,
-    subformulas,
 )
-from mbds_formal.ltl.classify import conjuncts, is_state_formula
 from mbds_formal.ltl.spec import Spec
+from mbds_formal.shields.obligations import CompiledSpec, Memory, Obligation, compile_spec
 from mbds_formal.symbolic.backend import (
     BackendName,
     BDDManager,
@@ -93,13 +105,18 @@ __all__ = [
     "nearest_by_search",
     "enumerate_actions",
     "project_actions",
-    "spec_invariants",
     "small_manager",
+    "check_duration",
+    "compile_formula",
+    "atom_compiler",
     "BAD",
+    "MONITOR",
 ]
 
 BAD = "_bad"
 """Prefix of the environment flags "the last transition violated part m of the spec"."""
+MONITOR = "_q"
+"""Prefix of the monitor variables: ``_q{i}`` is the automaton state of obligation ``i``."""
 PROPOSAL_SUFFIX = "_in"
 
 
@@ -178,6 +195,25 @@ def nearest_by_search(
     raise ShieldError("no safe joint action")
 
 
+def check_duration(k: int, duration: int | None) -> int:
+    """How many steps a k-step shield is used before it is recomputed (default ``k``).
+
+    A shield anchored ``t`` steps ago looks ``k - t`` steps ahead, so with the paper's
+    duration ``k`` the look-ahead falls to 1 on a shield's last step. ``duration = 1``
+    recomputes every step (a receding horizon: look-ahead ``k`` at every step; shields
+    are cached by product state, so revisits cost a lookup). In general every step
+    looks at least ``k - duration + 1`` steps ahead.
+
+    Raises:
+        ShieldError: ``duration`` outside ``1..k``.
+    """
+    if duration is None:
+        return k
+    if not 1 <= duration <= k:
+        raise ShieldError(f"the shield duration must be in 1..k = 1..{k}, not {duration}")
+    return duration
+
+
 def small_manager(
     backend: BackendName | None = None, memory_estimate: int = 32 << 20
 ) -> BDDManager:
@@ -187,118 +223,104 @@ def small_manager(
     return new_manager(backend, memory_estimate=memory_estimate)
 
 
-# ---------------------------------------------------------------- specs
+# ---------------------------------------------------------------- compiling atoms
 
 
-def _var_names(f: Formula) -> set[str]:
-    """The variables a propositional (or one-step) formula mentions, primes dropped."""
-    out: set[str] = set()
-    for g in subformulas(f):
-        if isinstance(g, AP):
-            out.add(g.name.rstrip("'"))
-        elif isinstance(g, Cmp):
-            stack: list[object] = [g.lhs, g.rhs]
-            while stack:
-                t = stack.pop()
-                if isinstance(t, Var):
-                    out.add(t.name.rstrip("'"))
-                elif isinstance(t, Arith):
-                    stack += [t.lhs, t.rhs]
-                elif isinstance(t, UnOp):
-                    stack.append(t.arg)
-    return out
+def compile_formula(
+    ctx: SymbolicContext,
+    f: Formula,
+    atom: Callable[[Formula, bool], BDDNode],
+    *,
+    primed: bool = False,
+) -> BDDNode:
+    """A state or one-step formula as a BDD, its atoms compiled by ``atom(a, primed)``.
 
-
-def _one_step(f: Formula) -> bool:
-    """A boolean combination of state formulas and ``X`` of state formulas."""
-    if is_state_formula(f):
-        return True
-    if isinstance(f, UnOp) and f.op == "X":
-        return is_state_formula(f.arg)
-    if isinstance(f, Not):
-        return _one_step(f.arg)
-    if isinstance(f, BinOp) and f.op in ("&", "|", "->", "<->", "xor"):
-        return _one_step(f.lhs) and _one_step(f.rhs)
-    return False
-
-
-def spec_invariants(
-    spec: Spec, abstraction: FiniteAbstraction, group: Group
-) -> tuple[list[Formula], list[Formula]]:
-    """The state and transition invariants of a spec, for one group.
-
-    Every guarantee must be ``G φ`` with ``φ`` a state formula (a state
-    invariant) or a one-step formula with ``X`` (a transition invariant), over
-    the abstraction's state variables. Conjuncts that mention agents outside
-    the group are left to the shields of those agents.
+    The abstraction decides what an atom means (:func:`atom_compiler`): a local group
+    abstraction maps the spec's global variables onto its own.
 
     Raises:
-        ShieldError: an assumption, a guarantee of another shape, a variable that
-            is not a state variable, or a domain that differs from the abstraction's.
+        ShieldError: a temporal operator other than one ``X``.
     """
-    known = {n: d for i in all_agents(abstraction) for n, d in abstraction.state_variables(i)}
-    mine = {n for i in group for n, _ in abstraction.state_variables(i)}
-    where = f"{spec.file}"
-    if spec.assumptions():
-        a = spec.assumptions()[0]
-        raise ShieldError(
-            f"assumption {a.name}: a shield spec has guarantees only", file=where, line=a.pos.line
-        )
-    states: list[Formula] = []
-    trans: list[Formula] = []
-    for g in spec.guarantees():
-        f = g.formula
-        parts: list[Formula] = []
-        for c in conjuncts(f):
-            if not (isinstance(c, UnOp) and c.op == "G" and _one_step(c.arg)):
-                raise ShieldError(
-                    f"guarantee {g.name}: a shield spec is a conjunction of G(φ) with φ a "
-                    "state formula or a formula with one X over state variables",
-                    file=where,
-                    line=g.pos.line,
-                )
-            parts.extend(conjuncts(c.arg))
-        for p in parts:
-            names = _var_names(p)
-            for n in sorted(names):
-                if n not in known:
-                    raise ShieldError(
-                        f"guarantee {g.name}: {n} is not a state variable of the abstraction",
-                        file=where,
-                        line=g.pos.line,
-                    )
-                sv = spec.variables.get(n)
-                if sv is not None and sv.domain != known[n]:
-                    raise ShieldError(
-                        f"guarantee {g.name}: {n} has domain {sv.domain} in the spec but "
-                        f"{known[n]} in the abstraction (adjust the spec's parameters)",
-                        file=where,
-                        line=g.pos.line,
-                    )
-            if not names <= mine:
-                continue
-            (states if is_state_formula(p) else trans).append(p)
-    return states, trans
+    bdd = ctx.bdd
+    if isinstance(f, Const):
+        return bdd.true if f.value else bdd.false
+    if isinstance(f, AP | Cmp):
+        return atom(f, primed)
+    if isinstance(f, Not):
+        return ~compile_formula(ctx, f.arg, atom, primed=primed)
+    if isinstance(f, BinOp) and f.op in ("&", "|", "->", "<->", "xor"):
+        a = compile_formula(ctx, f.lhs, atom, primed=primed)
+        b = compile_formula(ctx, f.rhs, atom, primed=primed)
+        if f.op == "&":
+            return a & b
+        if f.op == "|":
+            return a | b
+        if f.op == "->":
+            return ~a | b
+        return bdd.apply("<->" if f.op == "<->" else "xor", a, b)
+    if isinstance(f, UnOp) and f.op == "X" and not primed:
+        return compile_formula(ctx, f.arg, atom, primed=True)
+    if isinstance(f, Bounded) and f.op == "X" and f.lo == f.hi and f.lo <= 1:
+        if f.lo == 0:
+            return compile_formula(ctx, f.arg, atom, primed=primed)
+        if not primed:
+            return compile_formula(ctx, f.arg, atom, primed=True)
+    raise ShieldError(f"not a state or one-step formula: {type(f).__name__}")
+
+
+def atom_compiler(
+    abstraction: FiniteAbstraction, ctx: SymbolicContext, group: Group
+) -> Callable[[Formula, bool], BDDNode]:
+    """How the game compiles a spec atom: the abstraction's ``compile_atom(ctx, atom,
+    group, primed)`` if it has one (local abstractions), else the context's compiler
+    (the spec's variables are the abstraction's)."""
+    hook = getattr(abstraction, "compile_atom", None)
+    if hook is not None:
+        return lambda a, primed: hook(ctx, a, group, primed=primed)
+    return lambda a, primed: ctx.compile(a, primed=primed)
+
+
+def _resolve_spec(
+    spec: Spec | CompiledSpec | None,
+    obligations: Sequence[Obligation] | None,
+    abstraction: FiniteAbstraction,
+    group: Group,
+    builtin: bool,
+) -> list[Obligation]:
+    if obligations is not None:
+        return list(obligations)
+    if spec is None:
+        return []
+    compiled = spec if isinstance(spec, CompiledSpec) else compile_spec(spec, abstraction)
+    return compiled.carried(group, builtin=builtin)
 
 
 # ---------------------------------------------------------------- the game
 
 
 class ShieldGame:
-    """The product game of a safety spec and an abstraction for one group (built once).
+    """The product game of spec automata and an abstraction for one group (built once).
 
     Args:
         abstraction: the finite abstraction.
         group: the agents the shield watches (default: all).
-        spec: a spec whose guarantees are ``G`` of state or one-step formulas over
-            the state variables (see :func:`spec_invariants`); ``None`` uses the
-            abstraction's built-in safety predicate.
+        spec: a spec file (parsed, or compiled by
+            :func:`~mbds_formal.shields.obligations.compile_spec`); the game carries
+            the obligations whose agents all lie in the group.
+        builtin: include the abstraction's own safety predicate (default: only when
+            no spec and no obligations are given).
+        obligations: the obligations to carry, instead of taking them from ``spec``.
         backend: the BDD backend (``None``: cudd when available).
         memory_estimate: if given, the game gets a :func:`small_manager` of that many
             bytes instead of the backend's default manager (for small games).
 
+    Attributes:
+        obligations: the carried obligations; ``monitors`` those with memory, whose
+            automaton states are the game variables ``monitor_vars`` (``_q{index}``).
+
     Raises:
-        ShieldError: the spec is not a conjunction of invariants over the state variables.
+        ShieldError: the spec does not fit the abstraction (positioned, see
+            :func:`~mbds_formal.shields.obligations.compile_spec`).
     """
 
     def __init__(
@@ -306,16 +328,23 @@ class ShieldGame:
         abstraction: FiniteAbstraction,
         group: Group | None = None,
         *,
-        spec: Spec | None = None,
+        spec: Spec | CompiledSpec | None = None,
+        builtin: bool | None = None,
+        obligations: Sequence[Obligation] | None = None,
         backend: BackendName | None = None,
         memory_estimate: int | None = None,
     ) -> None:
         g = all_agents(abstraction) if group is None else tuple(group)
         if sorted(set(g)) != list(g) or not g or not all(0 <= i < abstraction.n_agents for i in g):
             raise ShieldError(f"a group is a sorted tuple of distinct agents, not {g}")
+        if builtin is None:
+            builtin = spec is None and obligations is None
         self.abstraction = abstraction
         self.group = g
         self.spec = spec
+        self.builtin = builtin
+        self.obligations = _resolve_spec(spec, obligations, abstraction, g, builtin)
+        self.monitors = [o for o in self.obligations if o.kind == "monitor"]
         manager = None if memory_estimate is None else small_manager(backend, memory_estimate)
         ctx = self.ctx = SymbolicContext(backend, bdd=manager)
         abstraction.declare(ctx, g)
@@ -329,15 +358,34 @@ class ShieldGame:
             self.proposal_vars.append(name + PROPOSAL_SUFFIX)
         bdd = ctx.bdd
         trans = abstraction.transition_relation(ctx, g)
-        if spec is None:
+        atom = atom_compiler(abstraction, ctx, g)
+        if builtin:
             safe = abstraction.safe_states(ctx, g)
             safe_trans = list(abstraction.safe_transitions(ctx, g))
         else:
-            sf, tf = spec_invariants(spec, abstraction, g)
-            safe = bdd.true
-            for f in sf:
-                safe &= ctx.compile(f)
-            safe_trans = [ctx.compile(f) for f in tf]
+            safe, safe_trans = bdd.true, []
+        for o in self.obligations:
+            if o.kind == "invariant":
+                safe &= compile_formula(ctx, o.body, atom)
+            elif o.kind == "step":
+                safe_trans.append(compile_formula(ctx, o.body, atom))
+        # the automata of the obligations with memory: q' = delta(q, f(s'))
+        self.monitor_vars = [f"{MONITOR}{o.index}" for o in self.monitors]
+        monitor_parts = []
+        for o, name in zip(self.monitors, self.monitor_vars, strict=True):
+            aut = o.automaton
+            ctx.declare(name, IntRange(0, aut.num_states - 1), "env")
+            letters = {aut.var_of[a]: atom(a, True) for a in aut.atoms}
+            memo: dict = {}
+            part = bdd.false
+            for q, edges in enumerate(aut.edges):
+                here = ctx.eq(name, q)
+                for guard, dst in edges:
+                    lifted = substitute_guard(guard, bdd, letters, memo)
+                    part |= here & lifted & ctx.eq(name, dst, primed=True)
+            monitor_parts.append(part)
+            if aut.sink is not None:
+                safe &= ~ctx.eq(name, aut.sink)
         # one flag per transition part: bad_m' <-> the transition breaks part m
         self.bad_vars = [f"{BAD}{m}" for m in range(len(safe_trans))]
         flags = []
@@ -346,25 +394,28 @@ class ShieldGame:
             flags.append(bdd.apply("<->", ctx.eq(name, True, primed=True), ~part))
         self.game = GR1Game(
             ctx,
-            env_vars=[*self.state_vars, *self.proposal_vars, *self.bad_vars],
+            env_vars=[*self.state_vars, *self.monitor_vars, *self.proposal_vars, *self.bad_vars],
             sys_vars=list(self.action_vars),
             env_init=bdd.true,
             sys_init=bdd.true,
-            env_trans=[*trans, *flags],
+            env_trans=[*trans, *monitor_parts, *flags],
             sys_trans=[],
         )
         self.no_bad: StateBDD = bdd.true
         for name in self.bad_vars:
             self.no_bad &= ~ctx.eq(name, True)
-        self.safe: StateBDD = safe & self.no_bad & ctx.invariant(self.state_vars)
-        # post image over all actions: \E s, a. R(s) & T(s, a, s')
-        qvars = ctx.bits(self.state_vars) + ctx.bits(self.action_vars)
+        self.product_vars = [*self.state_vars, *self.monitor_vars]
+        self.safe: StateBDD = safe & self.no_bad & ctx.invariant(self.product_vars)
+        # post image over all actions: \E s, q, a. R(s, q) & T(s, a, s') & q' = delta(q, s')
+        qvars = ctx.bits(self.product_vars) + ctx.bits(self.action_vars)
         self._post = PartitionedRelation(
-            bdd, [*trans, ctx.invariant(self.state_vars, primed=True)], qvars
+            bdd,
+            [*trans, *monitor_parts, ctx.invariant(self.product_vars, primed=True)],
+            qvars,
         )
         # bit assignments per (variable, value) for cofactoring without strings
         self._bits: dict[str, dict[object, dict[str, bool]]] = {}
-        for n in self.state_vars:
+        for n in self.product_vars:
             v = ctx.vars[n]
             self._bits[n] = {
                 val: {b: bool((code >> k) & 1) for k, b in enumerate(v.bits)}
@@ -384,77 +435,97 @@ class ShieldGame:
 
     @cached_property
     def controlled_invariant(self) -> StateBDD:
-        """States (over the state variables) from which the spec can be kept forever.
+        """Product states (abstraction and automaton states) from which the spec can be
+        kept forever.
 
-        With the built-in predicate and an abstraction that offers
+        With the built-in predicate alone and an abstraction that offers
         ``controlled_invariant(ctx, group)`` (the gridworld: every safe state,
         since all agents can stay), that set; otherwise the safety winning region
-        of the unbounded game, projected on the state variables (computed once).
+        of the unbounded product game, projected on the product variables (computed once).
         """
         hook = getattr(self.abstraction, "controlled_invariant", None)
-        if self.spec is None and hook is not None:
+        if self.builtin and not self.obligations and hook is not None:
             return hook(self.ctx, self.group) & self.safe
         w = safety_winning(self.game, self.safe)
         hidden = [*self.action_vars, *self.proposal_vars, *self.bad_vars]
         return self.ctx.exist(hidden, w & self.no_bad)
 
     def post(self, states: StateBDD) -> StateBDD:
-        """States reachable in one step from ``states`` under any joint action."""
+        """Product states reachable in one step from ``states`` under any joint action."""
         return self.ctx.unprime(self._post.and_exists(states))
 
-    def state_cube(self, state: State) -> StateBDD:
-        """The BDD of one group state."""
+    def state_cube(self, state: State, memory: Memory = ()) -> StateBDD:
+        """The BDD of one product state: a group state and its monitors' automaton states."""
         u = self.ctx.bdd.true
         for names, local in zip(self.local_vars, state, strict=True):
             for n, val in zip(names, local, strict=True):
                 u &= self.ctx.eq(n, val)
+        for n, q in zip(self.monitor_vars, self._memory(memory), strict=True):
+            u &= self.ctx.eq(n, q)
         return u
 
-    def assignment(self, state: State) -> dict[str, bool]:
-        """The bit assignment of a group state (for cofactoring)."""
+    def _memory(self, memory: Memory) -> Memory:
+        if len(memory) != len(self.monitor_vars):
+            raise ShieldError(
+                f"{len(memory)} automaton states for the {len(self.monitor_vars)} monitors "
+                f"of group {self.group}"
+            )
+        return memory
+
+    def assignment(self, state: State, memory: Memory = ()) -> dict[str, bool]:
+        """The bit assignment of a product state (for cofactoring)."""
         a: dict[str, bool] = {}
         try:
             for names, local in zip(self.local_vars, state, strict=True):
                 for n, val in zip(names, local, strict=True):
                     a.update(self._bits[n][val])
+            for n, q in zip(self.monitor_vars, self._memory(memory), strict=True):
+                a.update(self._bits[n][q])
         except (KeyError, ValueError) as e:
             raise ShieldError(f"state {state!r} is not a state of group {self.group}") from e
         return a
 
-    def kstep(self, state: State, k: int, *, terminal: bool = False) -> KStepShield:
-        """Synthesize the k-step shield anchored at ``state`` (``k >= 1``).
+    def kstep(
+        self, state: State, k: int, *, terminal: bool = False, memory: Memory = ()
+    ) -> KStepShield:
+        """Synthesize the k-step shield anchored at ``state`` (and the monitors' automaton
+        states ``memory``, one per :attr:`monitors`), ``k >= 1``.
 
         Raises:
             ShieldError: ``k < 1`` or a malformed state.
         """
         if k < 1:
             raise ShieldError(f"the look-ahead k must be >= 1, not {k}")
-        return KStepShield(self, state, k, terminal=terminal)
+        return KStepShield(self, state, k, terminal=terminal, memory=memory)
 
 
 # ---------------------------------------------------------------- the shield
 
 
 class KStepShield:
-    """A k-step look-ahead shield anchored at a state (the paper's Mealy machine ``S``).
+    """A k-step look-ahead shield anchored at a product state (the paper's Mealy machine ``S``).
 
     Built by :meth:`ShieldGame.kstep`. Its time ``t`` (steps since the anchor)
-    is kept by the caller: the shield answers for ``t = 0 .. k-1``.
+    is kept by the caller: the shield answers for ``t = 0 .. k-1``. Queries take the
+    group state and, when the game has monitors, their automaton states ``memory``.
 
     Attributes:
-        reach: ``R_0 .. R_k``, the states reachable in exactly ``t`` steps.
+        reach: ``R_0 .. R_k``, the product states reachable in exactly ``t`` steps.
         layers: ``W_0 .. W_k`` of the bounded game, ``W_j`` on the states ``R_{k-j}``
             where it is used (module docstring).
-        tables: ``tables[t]``, the safe (state, joint action) pairs at time ``t``.
+        tables: ``tables[t]``, the safe (product state, joint action) pairs at time ``t``.
     """
 
-    def __init__(self, game: ShieldGame, origin: State, k: int, *, terminal: bool) -> None:
+    def __init__(
+        self, game: ShieldGame, origin: State, k: int, *, terminal: bool, memory: Memory = ()
+    ) -> None:
         self.game = game
         self.origin = tuple(origin)
+        self.memory = tuple(memory)
         self.k = k
         self.terminal = terminal
         ctx = game.ctx
-        r = game.state_cube(self.origin)
+        r = game.state_cube(self.origin, self.memory)
         reach = [r]
         region = r
         for _ in range(k):
@@ -488,9 +559,10 @@ class KStepShield:
             u = self.layers[k - t] & game.no_bad
             q = hidden & set(ctx.bdd.support(u))
             self.tables.append(ctx.bdd.exist(q, u) if q else u)
-        self._covers: dict[tuple[int, State], bool] = {}
-        self._allowed: dict[tuple[int, State], frozenset[JointAction]] = {}
-        self._projections: dict[tuple[int, State], tuple[frozenset[int], ...]] = {}
+        Key = tuple[int, State, Memory]
+        self._covers: dict[Key, bool] = {}
+        self._allowed: dict[Key, frozenset[JointAction]] = {}
+        self._projections: dict[Key, tuple[frozenset[int], ...]] = {}
 
     @property
     def group(self) -> Group:
@@ -500,88 +572,92 @@ class KStepShield:
         if not 0 <= t < self.k:
             raise ShieldError(f"shield time {t} outside 0..{self.k - 1}: the shield has expired")
 
-    def covers(self, t: int, state: State) -> bool:
-        """Whether ``state`` is reachable at time ``t`` (inside the shield's region)."""
+    def covers(self, t: int, state: State, memory: Memory = ()) -> bool:
+        """Whether the product state is reachable at time ``t`` (inside the shield's region)."""
         if not 0 <= t < self.k:
             return False
-        key = (t, state)
+        key = (t, state, memory)
         hit = self._covers.get(key)
         if hit is None:
             bdd = self.game.ctx.bdd
-            hit = bdd.let(self.game.assignment(state), self.reach[t]) == bdd.true
+            hit = bdd.let(self.game.assignment(state, memory), self.reach[t]) == bdd.true
             self._covers[key] = hit
         return hit
 
-    def allowed(self, t: int, state: State) -> frozenset[JointAction]:
-        """The joint actions that keep the play winning from ``state`` at time ``t``."""
-        key = (t, state)
+    def allowed(self, t: int, state: State, memory: Memory = ()) -> frozenset[JointAction]:
+        """The joint actions that keep the play winning from the product state at time ``t``."""
+        key = (t, state, memory)
         hit = self._allowed.get(key)
         if hit is not None:
             return hit
         self._check_t(t)
         bdd = self.game.ctx.bdd
-        u = bdd.let(self.game.assignment(state), self.tables[t])
+        u = bdd.let(self.game.assignment(state, memory), self.tables[t])
         hit = self._allowed[key] = enumerate_actions(bdd, u, self.game)
         return hit
 
     def decide(
-        self, t: int, state: State, proposal: JointAction
+        self, t: int, state: State, proposal: JointAction, memory: Memory = ()
     ) -> tuple[JointAction, tuple[bool, ...]]:
         """``λ``: the executed joint action and per-agent "replaced" flags.
 
         Raises:
-            ShieldError: ``t`` outside ``0..k-1``, ``state`` outside the shield's
-                region at ``t``, or no safe joint action at ``state``.
+            ShieldError: ``t`` outside ``0..k-1``, the state outside the shield's
+                region at ``t``, or no safe joint action there.
         """
         self._check_t(t)
         proposal = tuple(proposal)
-        ok = self.allowed(t, state)
+        ok = self.allowed(t, state, memory)
         if proposal in ok:
             return proposal, (False,) * len(proposal)
         if not ok:
-            where = "outside the shield's region" if not self.covers(t, state) else "losing"
+            where = "outside the shield's region" if not self.covers(t, state, memory) else "losing"
+            mem = f", automaton states {memory}" if memory else ""
             raise ShieldError(
-                f"no safe joint action for group {self.group} at state {state} "
+                f"no safe joint action for group {self.group} at state {state}{mem} "
                 f"(step {t} of a {self.k}-step shield; the state is {where})"
             )
         out = nearest_by_search(proposal, ok.__contains__, self.game.ranks)
         return out, tuple(p != a for p, a in zip(proposal, out, strict=True))
 
-    def safe_actions(self, t: int, state: State) -> tuple[frozenset[int], ...]:
-        """Per agent of the group, the actions it has in some safe joint action at ``state``
-        (the projections of :meth:`allowed`, computed on the BDD without enumerating it).
+    def safe_actions(self, t: int, state: State, memory: Memory = ()) -> tuple[frozenset[int], ...]:
+        """Per agent of the group, the actions it has in some safe joint action at the
+        product state (the projections of :meth:`allowed`, computed on the BDD without
+        enumerating it).
 
         Raises:
             ShieldError: ``t`` outside ``0..k-1`` or a malformed state.
         """
         self._check_t(t)
-        key = (t, state)
+        key = (t, state, memory)
         hit = self._projections.get(key)
         if hit is None:
             ctx = self.game.ctx
-            u = ctx.bdd.let(self.game.assignment(state), self.tables[t])
+            u = ctx.bdd.let(self.game.assignment(state, memory), self.tables[t])
             hit = self._projections[key] = project_actions(ctx.bdd, u, self.game)
         return hit
 
     def precompute(self) -> int:
-        """Enumerate every reachable state's safe actions into the lookup tables.
+        """Enumerate every reachable product state's safe actions into the lookup tables.
 
         Returns:
             The number of (time, state) entries.
         """
         ctx = self.game.ctx
+        game = self.game
         n = 0
         for t in range(self.k):
-            for val in ctx.valuations(self.reach[t], self.game.state_vars):
-                s = tuple(tuple(val[v] for v in names) for names in self.game.local_vars)
-                self._covers[(t, s)] = True
-                self.allowed(t, s)
+            for val in ctx.valuations(self.reach[t], game.product_vars):
+                s = tuple(tuple(val[v] for v in names) for names in game.local_vars)
+                mem = tuple(int(val[v]) for v in game.monitor_vars)
+                self._covers[(t, s, mem)] = True
+                self.allowed(t, s, mem)
                 n += 1
         return n
 
     def region_size(self) -> int:
-        """How many states the shield's reachable region has (all times)."""
-        return self.game.ctx.count(self._region, self.game.state_vars)
+        """How many product states the shield's reachable region has (all times)."""
+        return self.game.ctx.count(self._region, self.game.product_vars)
 
 
 def enumerate_actions(bdd: BDDManager, u: BDDNode, game: ShieldGame) -> frozenset[JointAction]:
