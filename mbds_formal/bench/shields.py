@@ -165,7 +165,7 @@ def recompute_bench(
 ) -> list[dict[str, Any]]:
     """Synthesis + first query of one group shield (cache off), agents side by side; each
     in a child process killed after ``timeout`` s (then larger groups at that k are skipped)."""
-    from mbds_formal.shields.dynamic import GroupShieldFactory
+    from mbds_formal.shields.local import GroupShieldFactory
 
     ab = GridworldAbstraction(grid, max(sizes))
     # a row of free cells near the middle
@@ -179,10 +179,10 @@ def recompute_bench(
 
     def one(k: int, m: int) -> dict[str, Any]:
         f = GroupShieldFactory(ab, k, cache=False)
-        cells = row[:m]
+        state = tuple((c,) for c in row[:m])
         t0 = time.perf_counter()
-        gs = f.build(tuple(range(m)), cells)
-        gs.decide(ab, 0, cells, (0,) * m)
+        gs = f.build(tuple(range(m)), state)
+        gs.decide(0, state, (0,) * m)
         dt = time.perf_counter() - t0
         return {"region states": gs.shield.region_size(), "ms": dt * 1e3}
 

@@ -1,11 +1,14 @@
 """``mbds synth SPEC --map ISR --agents 4 --k 3 [--scheme ...] -o FILE``: write a shield file.
 
-SPEC is a spec file of invariants (``G`` of state or one-step formulas over the
-gridworld's ``pos{i}`` variables) or ``builtin`` (no collision, no swap, no
-obstacle). A spec file is used only by the ``central`` scheme and only when its
-variables fit the map and agent count (``pos[N] : 0..rows*cols-1``); otherwise —
-or for ``factored``/``dynamic`` — the built-in predicate is used, a note says so
-on stderr, and the file records ``"spec": "builtin"``.
+SPEC is a spec file or ``builtin``. Every scheme keeps the gridworld's own safety
+(no collision, no swap, no obstacle: the environment's collision rule) and
+carries every guarantee of the spec, each ``forall`` instance as its own safety
+automaton over the agents' ``pos{i}`` variables (``specs/gridworld/``; ``builtin``
+is ``specs/gridworld/collision.ltl``). The spec's parameter ``N`` is set to
+``--agents``; its variables must then be ``pos0 .. pos{N-1}`` with the domain
+``0..rows*cols-1`` of the map, else a ``file:line:col`` error names what does not
+fit. Factored shielding refuses obligations over several agents (positioned).
+The file stores the spec's text, so that ``mbds check`` rebuilds its automata.
 """
 
 from __future__ import annotations
@@ -35,37 +38,38 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--map", default="ISR", help="ISR, MIT, Pentagon, SUNY or a .map file")
     p.add_argument("--agents", type=int, default=2, help="number of agents (default 2)")
     p.add_argument("--k", type=int, default=3, help="look-ahead horizon (default 3)")
-    p.add_argument("--scheme", choices=("central", "factored", "dynamic"), default="central")
+    p.add_argument(
+        "--scheme",
+        choices=("central", "factored", "dynamic"),
+        default="central",
+        help="shielding scheme (default central)",
+    )
     p.add_argument("--start", type=_cell, nargs="+", metavar="R,C", help="start cells")
     p.add_argument("--terminal", action="store_true", help="end the horizon in the invariant")
     p.add_argument("--radius", type=int, help="dynamic: clustering distance (default 2k)")
+    p.add_argument(
+        "--duration",
+        type=int,
+        help="steps a shield is used before it is recomputed (default k; 1: every step)",
+    )
     p.add_argument("--max-states", type=int, default=20_000, help="refuse larger machines")
     p.add_argument("-o", "--output", required=True, help="shield file (.json, or .npz)")
     return p
 
 
-def _spec_for(path: str, grid, agents: int, scheme: str):
-    """(parsed spec or None, the name recorded in the file)."""
+def _spec_for(path: str, agents: int):
+    """(parsed spec or None, the name recorded in the file, its text)."""
     if path == "builtin":
-        return None, "builtin"
-    from mbds_formal.envs.gridworld import GridworldAbstraction
-    from mbds_formal.ltl.spec import load_spec
+        return None, "builtin", None
+    from pathlib import Path
 
-    spec = load_spec(path)
-    if scheme != "central":
-        print(f"mbds: note: the {scheme} scheme uses the built-in predicate", file=sys.stderr)
-        return None, "builtin"
-    ab = GridworldAbstraction(grid, agents)
-    want = {n: d for i in range(agents) for n, d in ab.state_variables(i)}
-    names = {n for n in spec.variables if n.startswith("pos")}
-    if names != set(want) or any(spec.variables[n].domain != want[n] for n in names):
-        print(
-            f"mbds: note: {path} is written for other agents or another map size; "
-            "using the built-in collision/obstacle predicate",
-            file=sys.stderr,
-        )
-        return None, "builtin"
-    return spec, path
+    from mbds_formal.ltl.spec import parse_spec
+
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ShieldError(f"cannot read spec file: {e}", file=path) from None
+    return parse_spec(text, path, params={"N": agents}), path, text
 
 
 def run(args: argparse.Namespace) -> int:
@@ -80,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     for cell in start:
         if not grid.is_free(cell):
             raise ShieldError(f"start cell {cell} is not a free cell of {grid.name}")
-    spec, name = _spec_for(args.spec, grid, args.agents, args.scheme)
+    spec, name, text = _spec_for(args.spec, args.agents)
     sf = files.synthesize(
         grid,
         args.agents,
@@ -90,7 +94,9 @@ def run(args: argparse.Namespace) -> int:
         terminal=args.terminal,
         spec=spec,
         spec_name=name,
+        spec_text=text,
         radius=args.radius,
+        duration=args.duration,
         max_states=args.max_states,
     )
     files.save(sf, args.output)

@@ -56,6 +56,8 @@ __all__ = [
     "Proposition",
     "VariableDecl",
     "FiniteAbstraction",
+    "LocalView",
+    "LocalizableAbstraction",
     "all_agents",
     "project",
     "joint_actions",
@@ -170,6 +172,55 @@ class FiniteAbstraction(Protocol):
     ) -> StateBDD:
         """One proposition of the labelling as a BDD over the group's state variables."""
         ...
+
+
+class LocalView(Protocol):
+    """A group's local abstraction, restricted to what the group can reach within ``k``
+    steps (the paper's locality), as dynamic and factored shielding use it.
+
+    Attributes:
+        abstraction: a :class:`FiniteAbstraction` over agents ``0..m-1`` (the group, in
+            order) that also compiles spec atoms over the *global* variables
+            (``compile_atom(ctx, atom, group, primed=...)``).
+        key: hashable; two views with equal keys have the same local game (shields may
+            be cached on it).
+        position: hashable; together with ``key`` it fixes the meaning of atoms that are
+            not translation invariant (absolute cells).
+        anchor: the local state of the group's state the view was made at.
+        query_vars: the local state variables a global state fixes; the others (history
+            such as a last move) are quantified out of a shield's tables.
+        memory_estimate: bytes for the BDD manager of the group's game.
+    """
+
+    abstraction: FiniteAbstraction
+    key: Hashable
+    position: Hashable
+    anchor: State
+    query_vars: tuple[str, ...]
+    memory_estimate: int
+
+    def to_local(self, state: State) -> tuple | None:
+        """The values of :attr:`query_vars` at a global group state, ``None`` if outside."""
+        ...
+
+
+@runtime_checkable
+class LocalizableAbstraction(FiniteAbstraction, Protocol):
+    """What dynamic shielding needs beyond :class:`FiniteAbstraction` (the gridworld
+    implements it; so must the particle worlds and learned models).
+
+    ``cluster(state, radius)``: the groups of agents within ``radius`` of each other
+    under the abstraction's distance (connected components, sorted); ``radius = 2k``
+    means "their k-step reachable sets can touch". ``min_cluster_radius``: the smallest
+    radius at which agents of different groups cannot violate the built-in predicate
+    in one step. ``local_view(group, state, k)``: the group's :class:`LocalView`.
+    """
+
+    min_cluster_radius: int
+
+    def cluster(self, state: State, radius: int) -> list[Group]: ...
+
+    def local_view(self, group: Group, state: State, k: int) -> LocalView: ...
 
 
 # ---------------------------------------------------------------- helpers

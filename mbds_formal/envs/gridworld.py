@@ -75,6 +75,8 @@ class GridworldAbstraction:
         self.obstacle_cells = frozenset(self.cell_index(c) for c in grid.obstacles)
         # move[cell][action] -> next cell (obstacle cells: the agent stays, for totality)
         self._safe_cache: dict[Group, tuple[SymbolicContext, StateBDD]] = {}
+        self._balls: dict[int, dict[int, dict[int, int]]] = {}
+        self._localizers: dict[int, object] = {}
         self._move: list[tuple[int, ...]] = []
         for p in range(self.n_cells):
             r, c = self.cell_of(p)
@@ -317,3 +319,25 @@ class GridworldAbstraction:
         for o in self.obstacle_cells:
             u |= ctx.eq(f"pos{agent}", o)
         return u
+
+    # ------------------------------------------------------------ localization
+    min_cluster_radius = 2
+    """Agents more than 2 moves apart cannot meet or swap in one step (one cell per move)."""
+
+    def cluster(self, state: State, radius: int) -> list[Group]:
+        """Groups of agents within ``radius`` moves over free cells of each other
+        (connected components; the localization protocol of dynamic shielding)."""
+        from mbds_formal.envs.gridworld_local import cluster_agents
+
+        cells = [int(s[0]) for s in state]
+        return cluster_agents(self, cells, radius, self._balls.setdefault(radius, {}))
+
+    def local_view(self, group: Group, state: State, k: int):  # noqa: ANN201
+        """The :class:`~mbds_formal.envs.gridworld_local.GridLocalView` of ``group`` at its
+        state ``state``: the cells its agents reach within ``k`` moves, re-centred."""
+        from mbds_formal.envs.gridworld_local import GridLocalizer
+
+        loc = self._localizers.get(k)
+        if loc is None:
+            loc = self._localizers[k] = GridLocalizer(self, k)
+        return loc.view(tuple(group), tuple(state))  # type: ignore[attr-defined]

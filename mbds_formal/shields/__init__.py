@@ -6,7 +6,7 @@ from mbds_formal.shields.dynamic import (
     DynamicShielding,
     GroupShield,
     GroupShieldFactory,
-    LocalGridAbstraction,
+    ObligationWatch,
     cluster_agents,
 )
 from mbds_formal.shields.factored import FactoredShielding
@@ -30,7 +30,7 @@ __all__ = [
     "GroupShield",
     "GroupShieldFactory",
     "KStepShield",
-    "LocalGridAbstraction",
+    "ObligationWatch",
     "MaskingShielding",
     "MealyMachine",
     "ShieldFile",

@@ -1,136 +1,233 @@
-"""Dynamic shielding (paper, Algorithm 1) and the local group shields it is built from.
+"""Dynamic shielding (paper, Algorithm 1): per-group shields that merge, split and recompute.
 
 Every step, :class:`DynamicShielding`
 
-1. *clusters* the agents: the connected components of the graph "BFS distance
-   on the free cells <= radius" (default ``radius = 2k``: agents whose k-step
-   reachable sets can touch);
-2. *reconstructs* shields: a group equal to a group of the previous step whose
-   shield has not expired (fewer than ``k`` steps old) and still covers the
-   group's state keeps that shield; every other group gets a new k-step shield
-   anchored at its current state — a *merge* when its agents come from several
-   previous groups, a *split* when it is a strict part of one previous group, a
-   *recompute* otherwise (expiry, escape, or a first shield);
-3. *shields*: each group's shield replaces its unsafe proposals (nearest safe
+1. *reads* the new state into the explicit automata of the spec's obligations
+   that have memory or span several agents (their automaton states are the
+   scheme's, not a shield's: they survive every merge, split and recompute);
+2. *clusters* the agents: the abstraction's groups at distance ``radius``
+   (default ``2k``: agents whose k-step reachable sets can touch), then merges
+   the groups of every obligation over several groups that is *active* — one
+   that some joint moves of its agents could violate within ``k`` steps
+   (:meth:`DynamicShielding.active`, an explicit over-approximation: each agent's
+   ``k``-step reachable set, and every automaton state within ``k`` edges);
+3. *reconstructs* shields: a group equal to a group of the previous step whose
+   shield is younger than ``duration`` (default ``k``) and still covers the
+   group's product state keeps that shield; every other group gets a new k-step
+   shield anchored at its current state and automaton states — a *merge* when
+   its agents come from several previous groups, a *split* when it is a strict
+   part of one previous group, a *recompute* otherwise (expiry, escape, or a
+   first shield);
+4. *shields*: each group's shield replaces its unsafe proposals (nearest safe
    joint action, see :func:`mbds_formal.shields.kstep.nearest`).
 
-Safety for the step until the next clustering: two agents of different groups
-are more than ``radius >= 2`` apart (BFS distance over free cells, which is at
-least the number of moves between them), i.e. at least 3 moves. One step moves
-each by at most one cell, so afterwards they are at least 1 apart (not in one
-cell), and a swap needs them adjacent now. Within a group the k-step shield
-keeps the group safe. Hence every executed joint action is safe; ``radius`` < 2
-is refused.
+A group shield carries exactly the obligations whose agents all lie in the group
+(:meth:`~mbds_formal.shields.obligations.CompiledSpec.carried`), plus the
+abstraction's own predicate. Why no obligation is lost: an obligation whose
+agents lie in one group is kept by that group's k-step shield; one whose agents
+lie in several groups is inactive (else step 2 would have merged them), so no
+joint action can violate it within ``k >= 1`` steps, this step included. Two
+agents of different groups are farther apart than ``radius >=
+min_cluster_radius`` (2 on the gridworld), so the built-in predicate cannot be
+violated between them in one step. Hence every executed joint action is safe
+for the step, and an obligation that becomes active is merged with a full
+``k``-step look-ahead left (it was not violable within ``k`` steps a step before).
 
-Group shields come from :mod:`mbds_formal.shields.local`.
+Group shields come from :mod:`mbds_formal.shields.local`; the abstraction supplies
+the distance and the local views (:class:`~mbds_formal.envs.abstraction.LocalizableAbstraction`).
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
-from mbds_formal.envs.abstraction import Group, JointAction, State
-from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.abstraction import Group, JointAction, LocalizableAbstraction, State
 from mbds_formal.errors import ShieldError
-from mbds_formal.shields.local import (
-    GroupShield,
-    GroupShieldFactory,
-    LocalGridAbstraction,
-    agent_cells,
-    reachable_cells,
+from mbds_formal.ltl.spec import Spec
+from mbds_formal.shields.kstep import check_duration
+from mbds_formal.shields.local import GroupShield, GroupShieldFactory
+from mbds_formal.shields.obligations import (
+    CompiledSpec,
+    Memory,
+    Obligation,
+    ObligationTracker,
+    compile_spec,
 )
 from mbds_formal.symbolic.backend import BackendName
 
-__all__ = [
-    "DynamicShielding",
-    "LocalGridAbstraction",
-    "GroupShield",
-    "GroupShieldFactory",
-    "reachable_cells",
-    "cluster_agents",
-]
-
-# ---------------------------------------------------------------- clustering
+__all__ = ["DynamicShielding", "GroupShield", "GroupShieldFactory", "ObligationWatch"]
 
 
-def cluster_agents(
-    base: GridworldAbstraction,
-    cells: Sequence[int],
-    radius: int,
-    balls: dict[int, dict[int, int]] | None = None,
-) -> list[Group]:
-    """Algorithm 1, clustering phase: connected components of "BFS distance <= radius".
+class ObligationWatch:
+    """The automaton states of a spec's tracked obligations, and which of them are active.
+
+    Tracked: every obligation with memory (the group shields are anchored at their
+    automaton states) and every obligation over two or more agents that the built-in
+    predicate does not imply (those can force merges). Shared by the schemes that
+    shield groups (dynamic and factored).
 
     Args:
-        base: the gridworld (distance is the number of moves over free cells).
-        cells: every agent's cell index.
-        radius: the clustering distance.
-        balls: an optional cache ``cell -> {cell within radius: distance}``.
-
-    Returns:
-        The groups (sorted tuples), ordered by their smallest agent.
+        spec: the compiled spec.
+        abstraction: the abstraction (its explicit view only).
+        k: the look-ahead.
     """
-    parent = list(range(len(cells)))
 
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
+    def __init__(self, spec: CompiledSpec, abstraction: LocalizableAbstraction, k: int) -> None:
+        tracked = {o.index: o for o in spec.monitors()}
+        for o in spec.coupling():
+            tracked.setdefault(o.index, o)
+        self.obligations = [tracked[i] for i in sorted(tracked)]
+        self.coupling = [o for o in self.obligations if len(o.agents) > 1]
+        self.tracker = ObligationTracker(self.obligations, abstraction)
+        self.abstraction = abstraction
+        self.k = k
+        self.pending = False  # a step was taken: the next state given is read first
+        self._reach: dict[tuple[int, object], frozenset] = {}
+        self._aut_reach: dict[tuple[int, int], frozenset[int]] = {}
+        self._active: dict[tuple, bool] = {}
+        self._where = {o.index: n for n, o in enumerate(self.obligations)}
 
-    def ball(c: int) -> dict[int, int]:
-        hit = None if balls is None else balls.get(c)
+    def reset(self, state: State) -> None:
+        self.tracker.reset(state)
+        self.pending = False
+
+    def read(self, state: State) -> None:
+        """Read ``state`` if a step was taken since the last state read."""
+        if self.pending:
+            self.tracker.advance(state)
+            self.pending = False
+
+    def memory(self) -> dict[int, int]:
+        """Obligation index -> its automaton state now."""
+        return {o.index: q for o, q in zip(self.obligations, self.tracker.memory, strict=True)}
+
+    def memory_of(self, gs: GroupShield) -> Memory:
+        """The automaton states of a group shield's monitors, in its order."""
+        mem = self.tracker.memory
+        return tuple(mem[self._where[i]] for i in gs.monitors)
+
+    def violations(self) -> list[Obligation]:
+        return [
+            o for o, q in zip(self.obligations, self.tracker.memory, strict=True) if o.violated(q)
+        ]
+
+    # ------------------------------------------------------------ activity
+    def _reach_within(self, agent: int, local: object) -> frozenset:
+        """The agent's local states reachable within ``k`` steps (explicit successors)."""
+        key = (agent, local)
+        hit = self._reach.get(key)
         if hit is None:
-            hit = reachable_cells(base, c, radius)
-            if balls is not None:
-                balls[c] = hit
+            ab = self.abstraction
+            seen = {local}
+            frontier = [local]
+            for _ in range(self.k):
+                nxt = []
+                for x in frontier:
+                    for a in ab.actions(agent):
+                        for s in ab.successors((x,), (a,), (agent,)):  # type: ignore[arg-type]
+                            if s[0] not in seen:
+                                seen.add(s[0])
+                                nxt.append(s[0])
+                frontier = nxt
+            hit = self._reach[key] = frozenset(seen)
         return hit
 
-    # Candidate pairs from a spatial hash: the BFS distance is at least the Manhattan
-    # distance, so two agents within `radius` moves lie in the same or adjacent blocks of
-    # side `radius`. Only candidates are checked against a BFS ball (linear in N while the
-    # agents are sparse; an agent with no candidate needs no BFS at all).
-    side = max(radius, 1)
-    cols = base.grid.cols
-    blocks: dict[tuple[int, int], list[int]] = {}
-    where = []
-    for i, c in enumerate(cells):
-        b = ((c // cols) // side, (c % cols) // side)
-        where.append(b)
-        blocks.setdefault(b, []).append(i)
-    for i, c in enumerate(cells):
-        br, bc = where[i]
-        near: dict[int, int] | None = None
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                for j in blocks.get((br + dr, bc + dc), ()):
-                    if j <= i:
-                        continue
-                    ri, rj = find(i), find(j)
-                    if ri == rj:
-                        continue
-                    if near is None:
-                        near = ball(c)
-                    if cells[j] in near:
-                        parent[max(ri, rj)] = min(ri, rj)
-    comps: dict[int, list[int]] = {}
-    for i in range(len(cells)):
-        comps.setdefault(find(i), []).append(i)
-    return sorted(tuple(g) for g in comps.values())
+    def _automaton_within(self, o: Obligation, q: int) -> frozenset[int]:
+        """Automaton states reachable from ``q`` within ``k - 1`` edges (any letters)."""
+        key = (o.index, q)
+        hit = self._aut_reach.get(key)
+        if hit is None:
+            seen = {q}
+            frontier = [q]
+            for _ in range(self.k - 1):
+                frontier = [d for s in frontier for _g, d in o.automaton.edges[s] if d not in seen]
+                seen.update(frontier)
+            hit = self._aut_reach[key] = frozenset(seen)
+        return hit
 
+    def active(self, o: Obligation, state: State, q: int) -> bool:
+        """Whether joint moves of ``o``'s agents could violate ``o`` within ``k`` steps.
 
-# ---------------------------------------------------------------- the scheme
+        Over-approximated (sound for merging): some combination of states the agents can
+        each reach within ``k`` steps sends some automaton state reachable from ``q``
+        within ``k - 1`` edges to the sink. Obligations over more than three agents are
+        always active (the combinations would be too many to enumerate).
+        """
+        if o.violated(q):
+            return True
+        if o.sink is None:
+            return False
+        sub = tuple(state[i] for i in o.agents)
+        key = (o.index, sub, q)
+        hit = self._active.get(key)
+        if hit is not None:
+            return hit
+        if len(o.agents) > 3:
+            hit = True
+        else:
+            ab = self.abstraction
+            sets = [
+                sorted(self._reach_within(i, x), key=repr)
+                for i, x in zip(o.agents, sub, strict=True)
+            ]
+            qs = self._automaton_within(o, q)
+            sink = o.sink
+            hit = False
+            for combo in itertools.product(*sets):
+                val = ab.valuation(combo, o.agents)
+                if any(o.step(p, val) == sink for p in qs):
+                    hit = True
+                    break
+        if len(self._active) > 1 << 16:
+            self._active.clear()
+        self._active[key] = hit
+        return hit
+
+    def merge(self, groups: list[Group], state: State) -> list[Group]:
+        """``groups`` with the groups of every active multi-group obligation merged."""
+        if not self.coupling:
+            return groups
+        parent = {g: g for g in groups}
+        owner = {a: g for g in groups for a in g}
+
+        def find(g: Group) -> Group:
+            while parent[g] != g:
+                parent[g] = parent[parent[g]]
+                g = parent[g]
+            return g
+
+        mem = self.tracker.memory
+        for o in self.coupling:
+            roots = {find(owner[a]) for a in o.agents}
+            if len(roots) < 2:
+                continue
+            if self.active(o, state, mem[self._where[o.index]]):
+                first, *rest = sorted(roots)
+                for r in rest:
+                    parent[r] = first
+        merged: dict[Group, list[int]] = {}
+        for g in groups:
+            merged.setdefault(find(g), []).extend(g)
+        return sorted(tuple(sorted(a)) for a in merged.values())
 
 
 class DynamicShielding:
     """Dynamic shielding (Algorithm 1): cluster, merge/split/recompute, shield.
 
     Args:
-        abstraction: a gridworld (states are over all agents).
-        k: look-ahead horizon and shield duration (>= 1).
-        radius: clustering distance (BFS moves over free cells); default ``2k``; >= 2.
+        abstraction: a :class:`~mbds_formal.envs.abstraction.LocalizableAbstraction`
+            (states are over all agents).
+        k: look-ahead horizon (>= 1).
+        spec: a spec file (parsed or compiled); ``None`` for the built-in predicate only.
+        radius: clustering distance; default ``2k``; at least the abstraction's
+            ``min_cluster_radius``.
         terminal: the shields' terminal condition (see :mod:`mbds_formal.shields.kstep`).
-        cache: reuse synthesized shields by relative configuration (module docstring).
+        duration: steps a shield is used before it is recomputed (default ``k``; see
+            :func:`~mbds_formal.shields.kstep.check_duration`).
+        merge_obligations: merge the groups of active obligations (module docstring);
+            ``False`` only to show what goes wrong without it.
+        cache: reuse synthesized shields (see :mod:`mbds_formal.shields.local`).
         backend: BDD backend.
 
     Attributes:
@@ -140,37 +237,50 @@ class DynamicShielding:
         interventions: agent actions replaced so far.
 
     Raises:
-        ShieldError: not a gridworld, ``k < 1`` or ``radius < 2``.
+        ShieldError: not a localizable abstraction, ``k < 1``, ``radius`` too small, or
+            a spec that does not fit the abstraction (positioned).
     """
 
     def __init__(
         self,
-        abstraction: GridworldAbstraction,
+        abstraction: LocalizableAbstraction,
         k: int,
         *,
+        spec: Spec | CompiledSpec | None = None,
         radius: int | None = None,
         terminal: bool = False,
+        duration: int | None = None,
+        merge_obligations: bool = True,
         cache: bool = True,
         backend: BackendName | None = None,
     ) -> None:
-        if not isinstance(abstraction, GridworldAbstraction):
-            raise ShieldError("dynamic shielding needs a GridworldAbstraction")
+        if not callable(getattr(abstraction, "cluster", None)):
+            raise ShieldError(
+                f"dynamic shielding needs a LocalizableAbstraction (cluster, local_view); "
+                f"{type(abstraction).__name__} is not one"
+            )
         if k < 1:
             raise ShieldError(f"the look-ahead k must be >= 1, not {k}")
         radius = 2 * k if radius is None else radius
-        if radius < 2:
+        least = int(getattr(abstraction, "min_cluster_radius", 2))
+        if radius < least:
             raise ShieldError(
-                f"clustering radius {radius} < 2: agents of different groups could meet in one step"
+                f"clustering radius {radius} < {least}: agents of different groups could "
+                "violate safety in one step"
             )
         self.abstraction = abstraction
         self.k = k
         self.radius = radius
         self.terminal = terminal
+        self.duration = check_duration(k, duration)
+        self.merge_obligations = merge_obligations
+        compiled = compile_spec(spec, abstraction) if isinstance(spec, Spec) else spec
+        self.spec = compiled
+        self.watch = ObligationWatch(compiled or CompiledSpec("", []), abstraction, k)
         self.factory = GroupShieldFactory(
-            abstraction, k, terminal=terminal, cache=cache, backend=backend
+            abstraction, k, terminal=terminal, cache=cache, backend=backend, spec=compiled
         )
         self.shields: dict[Group, tuple[GroupShield, int]] = {}
-        self._balls: dict[int, dict[int, int]] = {}
         self.merges = self.splits = self.recomputes = self.interventions = 0
 
     # ------------------------------------------------------------ observation
@@ -186,7 +296,7 @@ class DynamicShielding:
 
     def shield_set(self) -> list[tuple[Group, int]]:
         """The current groups and each shield's remaining duration (steps)."""
-        return [(g, self.k - t) for g, (_gs, t) in sorted(self.shields.items())]
+        return [(g, self.duration - t) for g, (_gs, t) in sorted(self.shields.items())]
 
     def counters(self) -> dict[str, int]:
         """Merges, splits, recomputes, cache hits, syntheses and interventions so far."""
@@ -200,25 +310,35 @@ class DynamicShielding:
         }
 
     # ------------------------------------------------------------ Algorithm 1
-    def _cells(self, state: State) -> list[int]:
-        return agent_cells(self.abstraction, state)
+    def _check(self, state: State) -> State:
+        state = tuple(state)
+        if len(state) != self.abstraction.n_agents:
+            raise ShieldError(
+                f"a state of {len(state)} agents for {self.abstraction.n_agents} agents"
+            )
+        return state
 
     def clusters(self, state: State) -> list[Group]:
-        """The groups of ``state`` (clustering phase)."""
-        return cluster_agents(self.abstraction, self._cells(state), self.radius, self._balls)
+        """The groups of ``state`` (clustering phase, obligations' merges included)."""
+        state = self._check(state)
+        groups = self.abstraction.cluster(state, self.radius)
+        if self.merge_obligations:
+            groups = self.watch.merge(groups, state)
+        return groups
 
-    def _reconstruct(self, cells: list[int]) -> None:
-        base = self.abstraction
-        groups = cluster_agents(base, cells, self.radius, self._balls)
+    def _reconstruct(self, state: State) -> None:
+        self.watch.read(state)
+        groups = self.clusters(state)
         old = self.shields
         owner = {a: g for g in old for a in g}
+        memory = self.watch.memory()
         new: dict[Group, tuple[GroupShield, int]] = {}
         for g in groups:
-            mine = [cells[i] for i in g]
+            mine = tuple(state[i] for i in g)
             hit = old.get(g)
             if hit is not None:
                 gs, t = hit
-                if t < self.k and gs.covers(base, t, mine):
+                if t < self.duration and gs.covers(t, mine, self.watch.memory_of(gs)):
                     new[g] = hit  # same group, not expired, still covered: reuse
                     continue
                 self.recomputes += 1  # expired or escaped
@@ -230,16 +350,24 @@ class DynamicShielding:
                     self.splits += 1
                 else:
                     self.recomputes += 1
-            new[g] = (self.factory.build(g, mine), 0)
+            new[g] = (self.factory.build(g, mine, memory), 0)
         self.shields = new
 
     def reset(self, state: State) -> None:
-        """Start an episode in ``state``: one shield per initial group."""
+        """Start an episode in ``state``: one shield per initial group.
+
+        Raises:
+            ShieldError: the state is unsafe, or violates an obligation already.
+        """
+        state = self._check(state)
         self.shields = {}
-        cells = self._cells(tuple(state))
-        if not self.abstraction.is_safe(tuple(state)):
-            raise ShieldError(f"initial state {tuple(state)} is not safe")
-        self._reconstruct(cells)
+        if not self.abstraction.is_safe(state):
+            raise ShieldError(f"initial state {state} is not safe")
+        self.watch.reset(state)
+        bad = self.watch.violations()
+        if bad:
+            raise ShieldError(f"initial state {state} violates {bad[0].name} ({bad[0].where()})")
+        self._reconstruct(state)
 
     def step(self, state: State, proposed: JointAction) -> tuple[JointAction, tuple[bool, ...]]:
         """The executed joint action and the per-agent "replaced" flags (Algorithm 1).
@@ -247,18 +375,19 @@ class DynamicShielding:
         Raises:
             ShieldError: malformed input, or a group has no safe joint action.
         """
-        cells = self._cells(tuple(state))
+        state = self._check(state)
         proposed = tuple(proposed)
-        if len(proposed) != len(cells):
-            raise ShieldError(f"a joint action of {len(proposed)} actions for {len(cells)} agents")
-        self._reconstruct(cells)
+        if len(proposed) != len(state):
+            raise ShieldError(f"a joint action of {len(proposed)} actions for {len(state)} agents")
+        self._reconstruct(state)
         out = list(proposed)
-        base = self.abstraction
         for g, (gs, t) in self.shields.items():
             prop = tuple(proposed[i] for i in g)
-            for i, a in zip(g, gs.decide(base, t, [cells[i] for i in g], prop), strict=True):
+            mine = tuple(state[i] for i in g)
+            for i, a in zip(g, gs.decide(t, mine, prop, self.watch.memory_of(gs)), strict=True):
                 out[i] = a
         self.shields = {g: (gs, t + 1) for g, (gs, t) in self.shields.items()}
+        self.watch.pending = True
         flags = tuple(p != a for p, a in zip(proposed, out, strict=True))
         self.interventions += sum(flags)
         return tuple(out), flags
@@ -275,13 +404,12 @@ class DynamicShielding:
         Raises:
             ShieldError: malformed input, or a group has no safe joint action.
         """
-        cells = self._cells(tuple(state))
-        self._reconstruct(cells)
-        out: list[frozenset[int]] = [frozenset()] * len(cells)
-        base = self.abstraction
+        state = self._check(state)
+        self._reconstruct(state)
+        out: list[frozenset[int]] = [frozenset()] * len(state)
         for g, (gs, t) in self.shields.items():
-            mine = [cells[i] for i in g]
-            sets = gs.safe_actions(base, t, mine)
+            mine = tuple(state[i] for i in g)
+            sets = gs.safe_actions(t, mine, self.watch.memory_of(gs))
             if not all(sets):
                 raise ShieldError(f"no safe joint action for group {g} at step {t}")
             for i, a in zip(g, sets, strict=True):
@@ -290,9 +418,21 @@ class DynamicShielding:
 
     # the closed-loop checker branches on the manager's state through these
     def snapshot(self) -> tuple:
-        """The current shield set (hashable)."""
-        return tuple(sorted(self.shields.items()))
+        """The current shield set and the automaton states (hashable)."""
+        return (
+            tuple(sorted(self.shields.items())),
+            self.watch.tracker.memory,
+            self.watch.pending,
+        )
 
     def restore(self, snap: tuple) -> None:
         """Go back to a :meth:`snapshot`."""
-        self.shields = dict(snap)
+        shields, self.watch.tracker.memory, self.watch.pending = snap
+        self.shields = dict(shields)
+
+
+def cluster_agents(
+    abstraction: LocalizableAbstraction, state: State | Sequence, radius: int
+) -> list[Group]:
+    """Algorithm 1, clustering phase, by the abstraction's distance (``abstraction.cluster``)."""
+    return abstraction.cluster(tuple(state), radius)

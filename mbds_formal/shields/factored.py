@@ -38,6 +38,15 @@ cell is free of the target's agents now and next step and of other granted
 agents (phase 2); a swap across a border would need a granted cell occupied now.
 Hence, unlike dynamic shielding, a safe proposal may be changed: the property
 that holds is "a proposal that is safe and crosses no border passes unchanged".
+
+Spec files: a region shield carries the obligations of the agents it handles
+that mention one agent only (bounded dwell, say); their automaton states are
+tracked by the scheme and move with the agent from region to region. An
+obligation over two or more agents that the built-in predicate does not imply
+(a doorway mutex, an ordering between agents) could hold agents of two regions,
+and no region shield knows the other's agents: it is refused, with a positioned
+error that names it (use dynamic or centralized shielding for such specs). The
+built-in collision and obstacle obligations are kept by the border protocol above.
 """
 
 from __future__ import annotations
@@ -47,9 +56,10 @@ import itertools
 from mbds_formal.envs.abstraction import Group, JointAction, State
 from mbds_formal.envs.gridworld import STAY, GridworldAbstraction
 from mbds_formal.errors import ShieldError
-from mbds_formal.shields.dynamic import GroupShield, GroupShieldFactory
-from mbds_formal.shields.kstep import nearest_by_search
-from mbds_formal.shields.local import agent_cells
+from mbds_formal.ltl.spec import Spec
+from mbds_formal.shields.dynamic import GroupShield, GroupShieldFactory, ObligationWatch
+from mbds_formal.shields.kstep import check_duration, nearest_by_search
+from mbds_formal.shields.obligations import CompiledSpec, compile_spec
 from mbds_formal.symbolic.backend import BackendName
 
 __all__ = ["FactoredShielding"]
@@ -66,6 +76,9 @@ class FactoredShielding:
         region_size: side of a region (3 in the baseline).
         capacity: agents a region handles at most (2 in the baseline).
         terminal: the region shields' terminal condition.
+        spec: a spec file (parsed or compiled) with single-agent obligations beyond the
+            built-in predicate (module docstring).
+        duration: steps a region shield is used before it is recomputed (default ``k``).
         cache: reuse region shields by relative configuration.
         backend: BDD backend.
 
@@ -77,7 +90,8 @@ class FactoredShielding:
         refused_entries: crossings refused in phase 2 (border waiting).
 
     Raises:
-        ShieldError: not a gridworld, ``k < 1``, ``region_size < 1``, ``capacity < 1``.
+        ShieldError: not a gridworld, ``k < 1``, ``region_size < 1``, ``capacity < 1``, or
+            a spec obligation over several agents (positioned, module docstring).
     """
 
     def __init__(
@@ -88,6 +102,8 @@ class FactoredShielding:
         region_size: int = 3,
         capacity: int = 2,
         terminal: bool = False,
+        spec: Spec | CompiledSpec | None = None,
+        duration: int | None = None,
         cache: bool = True,
         backend: BackendName | None = None,
     ) -> None:
@@ -107,8 +123,21 @@ class FactoredShielding:
         self.padded_cols = -(-g.cols // region_size) * region_size
         self._region_cols = self.padded_cols // region_size
         self.n_regions = (self.padded_rows // region_size) * self._region_cols
+        compiled = compile_spec(spec, abstraction) if isinstance(spec, Spec) else spec
+        for o in compiled.coupling() if compiled is not None else []:
+            raise ShieldError(
+                f"factored shielding cannot place obligation {o.name}: it spans agents "
+                f"{list(o.agents)}, who may stand in different regions, and a region shield "
+                "knows only its own agents (use --scheme dynamic or central)",
+                file=o.file,
+                line=o.pos.line,
+                column=o.pos.col,
+            )
+        self.spec = compiled
+        self.duration = check_duration(k, duration)
+        self.watch = ObligationWatch(compiled or CompiledSpec("", []), abstraction, k)
         self.factory = GroupShieldFactory(
-            abstraction, k, terminal=terminal, cache=cache, backend=backend
+            abstraction, k, terminal=terminal, cache=cache, backend=backend, spec=compiled
         )
         self.shields: dict[Region, tuple[Group, GroupShield, int]] = {}
         self.recomputes = self.interventions = self.refused_entries = 0
@@ -130,7 +159,15 @@ class FactoredShielding:
 
     # ------------------------------------------------------------ shields
     def _cells(self, state: State) -> list[int]:
-        return agent_cells(self.abstraction, state)
+        if len(state) != self.abstraction.n_agents:
+            raise ShieldError(
+                f"a state of {len(state)} agents for {self.abstraction.n_agents} agents"
+            )
+        return [int(s[0]) for s in state]
+
+    @staticmethod
+    def _state(cells: list[int], group: Group) -> State:
+        return tuple((cells[i],) for i in group)
 
     def _handled(self, cells: list[int]) -> dict[Region, Group]:
         out: dict[Region, list[int]] = {}
@@ -145,17 +182,19 @@ class FactoredShielding:
         return {reg: tuple(a) for reg, a in out.items()}
 
     def _reconstruct(self, cells: list[int]) -> dict[Region, Group]:
+        self.watch.read(tuple((c,) for c in cells))
         handled = self._handled(cells)
         new: dict[Region, tuple[Group, GroupShield, int]] = {}
         for reg, group in sorted(handled.items()):
-            mine = [cells[i] for i in group]
+            mine = self._state(cells, group)
             hit = self.shields.get(reg)
             if hit is not None:
                 g, gs, t = hit
-                if g == group and t < self.k and gs.covers(self.abstraction, t, mine):
+                mem = self.watch.memory_of(gs)
+                if g == group and t < self.duration and gs.covers(t, mine, mem):
                     new[reg] = hit
                     continue
-            new[reg] = (group, self.factory.build(group, mine), 0)
+            new[reg] = (group, self.factory.build(group, mine, self.watch.memory()), 0)
             self.recomputes += 1
         self.shields = new
         return handled
@@ -170,6 +209,10 @@ class FactoredShielding:
         if not self.abstraction.is_safe(state):
             raise ShieldError(f"initial state {state} is not safe")
         self.shields = {}
+        self.watch.reset(state)
+        bad = self.watch.violations()
+        if bad:
+            raise ShieldError(f"initial state {state} violates {bad[0].name} ({bad[0].where()})")
         self._reconstruct(self._cells(state))
 
     # ------------------------------------------------------------ one step
@@ -207,12 +250,13 @@ class FactoredShielding:
         Raises:
             ShieldError: there is none.
         """
-        mine = tuple(cells[i] for i in group)
+        mine = self._state(cells, group)
+        mem = self.watch.memory_of(gs)
         memo = gs.memo()  # lives as long as the k-step shield
-        key = ("robust", self.region_size, gs.origin, t, mine)
+        key = ("robust", self.region_size, gs.view.position, t, mine, mem)
         hit = memo.get(key)
         if hit is None:
-            ok = gs.allowed(self.abstraction, t, mine)
+            ok = gs.allowed(t, mine, mem)
             hit = memo[key] = frozenset(self._leaving(reg, group, cells, ok))
         if not hit:
             raise ShieldError(f"no safe joint action for region {reg} (agents {group})")
@@ -317,15 +361,21 @@ class FactoredShielding:
         refused = self._entering(cells, handled, out)
         self.refused_entries += refused
         self.shields = {reg: (g, gs, t + 1) for reg, (g, gs, t) in self.shields.items()}
+        self.watch.pending = True
         flags = tuple(p != a for p, a in zip(proposed, out, strict=True))
         self.interventions += sum(flags)
         return tuple(out), flags
 
     # the closed-loop checker branches on the manager's state through these
     def snapshot(self) -> tuple:
-        """The region shields and their ages (hashable)."""
-        return tuple(sorted(self.shields.items()))
+        """The region shields, their ages and the automaton states (hashable)."""
+        return (
+            tuple(sorted(self.shields.items())),
+            self.watch.tracker.memory,
+            self.watch.pending,
+        )
 
     def restore(self, snap: tuple) -> None:
         """Go back to a :meth:`snapshot`."""
-        self.shields = dict(snap)
+        shields, self.watch.tracker.memory, self.watch.pending = snap
+        self.shields = dict(shields)

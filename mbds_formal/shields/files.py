@@ -34,7 +34,6 @@ and raises :class:`~mbds_formal.errors.FormatError`; nothing is ever unpickled.
 
 from __future__ import annotations
 
-import functools
 import io
 import itertools
 import json
@@ -51,6 +50,7 @@ from mbds_formal.envs.gridmap import GridMap, parse_map
 from mbds_formal.envs.gridworld import GridworldAbstraction
 from mbds_formal.errors import FormatError, ShieldError
 from mbds_formal.shields.kstep import nearest_by_search
+from mbds_formal.shields.obligations import CompiledSpec, Obligation
 
 __all__ = [
     "FORMAT",
@@ -107,11 +107,20 @@ def fast_nearest(
 
 @dataclass
 class MealyMachine:
-    """The explicit Mealy machine of one k-step shield (module docstring)."""
+    """The explicit Mealy machine of one k-step shield (module docstring).
+
+    ``monitors`` names the spec obligations with memory that the shield carries;
+    ``memory[n]`` is their automaton states in state ``n`` (empty tuples when none).
+    """
 
     group: tuple[int, ...]
     states: list[tuple[int, Cells]]
     edges: list[tuple[int, int, int, tuple[int, ...]]]
+    monitors: tuple[str, ...] = ()
+    memory: list[tuple[int, ...]] = field(default_factory=list)
+
+    def memory_of(self, n: int) -> tuple[int, ...]:
+        return self.memory[n] if self.memory else ()
 
     def changed(self) -> tuple[int, list[int]]:
         """(inputs whose output differs, per agent of the group: inputs changing its action)."""
@@ -141,37 +150,60 @@ class ShieldFile:
     terminal: bool = False
     spec: str = "builtin"
     config: dict[str, Any] = field(default_factory=dict)
+    spec_text: str | None = None
+
+    def compiled(self, ab: GridworldAbstraction | None = None) -> CompiledSpec | None:
+        """The file's spec compiled for its map and agents (``None`` for ``builtin``).
+
+        Raises:
+            ShieldError: the stored spec no longer fits (positioned in the stored text).
+        """
+        if self.spec_text is None:
+            return None
+        from mbds_formal.ltl.spec import parse_spec
+        from mbds_formal.shields.obligations import compile_spec
+
+        spec = parse_spec(self.spec_text, self.spec, params={"N": self.agents})
+        return compile_spec(spec, ab or GridworldAbstraction(self.grid, self.agents))
 
 
 def enumerate_mealy(
-    allowed: Callable[[int, Cells], frozenset],
+    allowed: Callable[..., frozenset],
     base: GridworldAbstraction,
     group: Sequence[int],
     start: Cells,
     k: int,
     *,
+    monitors: Sequence[Obligation] = (),
+    memory: tuple[int, ...] = (),
     max_states: int = 20_000,
 ) -> MealyMachine:
     """Enumerate a k-step shield's Mealy machine from its anchor ``start`` (``t = 0``).
 
     Args:
-        allowed: ``(t, cells) -> safe joint actions`` of the shield.
+        allowed: ``(t, cells, memory) -> safe joint actions`` of the shield (``memory``:
+            the automaton states of ``monitors``; ``(t, cells)`` when there are none).
         base: the gridworld (for successors).
         group: the agents (global ids) the machine is for.
         start: their cells.
         k: the horizon.
+        monitors: the carried obligations with memory, stepped explicitly on each
+            successor (their automaton states are part of the machine's states).
+        memory: their automaton states at the anchor.
         max_states: refuse larger machines (ShieldError) — lower ``k`` or the agents.
     """
     m = len(group)
+    group = tuple(group)
     ranks = [{a: a for a in range(N_ACTIONS)} for _ in range(m)]
-    ids: dict[tuple[int, Cells], int] = {(0, tuple(start)): 0}
-    states: list[tuple[int, Cells]] = [(0, tuple(start))]
+    first = (0, tuple(start), tuple(memory))
+    ids: dict[tuple[int, Cells, tuple[int, ...]], int] = {first: 0}
+    states: list[tuple[int, Cells, tuple[int, ...]]] = [first]
     edges: list[tuple[int, int, int, tuple[int, ...]]] = []
     props = list(itertools.product(range(N_ACTIONS), repeat=m))
     n = 0
     while n < len(states):
-        t, cells = states[n]
-        ok = allowed(t, cells)
+        t, cells, mem = states[n]
+        ok = allowed(t, cells, mem) if monitors else allowed(t, cells)
         if not ok:
             raise ShieldError(f"no safe joint action at step {t} in cells {cells}")
         by_out: dict[tuple[int, ...], list[int]] = {}
@@ -180,7 +212,12 @@ def enumerate_mealy(
         for out in sorted(by_out):
             nxt = tuple(base.move(c, a) for c, a in zip(cells, out, strict=True))
             if t + 1 < k:
-                key = (t + 1, nxt)
+                if monitors:
+                    val = base.valuation(tuple((c,) for c in nxt), group)
+                    nmem = tuple(o.step(q, val) for o, q in zip(monitors, mem, strict=True))
+                else:
+                    nmem = ()
+                key = (t + 1, nxt, nmem)
                 dst = ids.get(key)
                 if dst is None:
                     if len(states) >= max_states:
@@ -194,7 +231,13 @@ def enumerate_mealy(
                 dst = -1
             edges.append((n, encode_action(out), dst, tuple(by_out[out])))
         n += 1
-    return MealyMachine(tuple(group), states, edges)
+    return MealyMachine(
+        group,
+        [(t, c) for t, c, _ in states],
+        edges,
+        tuple(o.name for o in monitors),
+        [q for *_, q in states] if monitors else [],
+    )
 
 
 # ---------------------------------------------------------------- writing
@@ -212,6 +255,7 @@ def _header(sf: ShieldFile) -> dict[str, Any]:
         "config": sf.config,
         "spec": sf.spec,
         "start": [list(c) for c in sf.start],
+        **({"spec_text": sf.spec_text} if sf.spec_text is not None else {}),
     }
 
 
@@ -220,11 +264,15 @@ def dump_json(sf: ShieldFile) -> str:
     head = json.dumps(_header(sf), indent=1)[:-2]
     parts = [head + ',\n "machines": [']
     for n, mm in enumerate(sf.machines):
-        states = ",\n  ".join(json.dumps([t, list(c)]) for t, c in mm.states)
+        states = ",\n  ".join(
+            json.dumps([t, list(c), list(mm.memory[i])] if mm.monitors else [t, list(c)])
+            for i, (t, c) in enumerate(mm.states)
+        )
         edges = ",\n  ".join(json.dumps([s, o, d, list(i)]) for s, o, d, i in mm.edges)
         sep = "," if n + 1 < len(sf.machines) else ""
+        mon = f' "monitors": {json.dumps(list(mm.monitors))},\n' if mm.monitors else ""
         parts.append(
-            f'\n {{"group": {json.dumps(list(mm.group))},\n "states": [\n  {states}],\n'
+            f'\n {{"group": {json.dumps(list(mm.group))},\n{mon} "states": [\n  {states}],\n'
             f' "edges": [\n  {edges}]}}{sep}'
         )
     parts.append("]}\n")
@@ -250,6 +298,11 @@ def save(sf: ShieldFile, path: str | Path) -> None:
         ).reshape(len(mm.edges), 3)
         arrays[f"m{n}_inptr"] = np.cumsum([0] + [len(i) for *_, i in mm.edges], dtype=np.int64)
         arrays[f"m{n}_inputs"] = np.array([c for *_, i in mm.edges for c in i], dtype=np.int64)
+        if mm.monitors:
+            arrays[f"m{n}_monitors"] = np.array(json.dumps(list(mm.monitors)))
+            arrays[f"m{n}_memory"] = np.array(mm.memory, dtype=np.int64).reshape(
+                len(mm.states), len(mm.monitors)
+            )
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent or Path("."))
@@ -334,7 +387,10 @@ def _from_header(head: Any, v: _V) -> tuple[ShieldFile, GridworldAbstraction]:
         ab = GridworldAbstraction(grid, agents)
     except ShieldError as e:
         raise v.fail("$.agents", e.message) from None
-    sf = ShieldFile(grid, agents, k, scheme, tuple(start), [], terminal, spec, config)
+    spec_text = head.get("spec_text")
+    if spec_text is not None and not isinstance(spec_text, str):
+        raise v.fail("$.spec_text", f"expected str, got {type(spec_text).__name__}")
+    sf = ShieldFile(grid, agents, k, scheme, tuple(start), [], terminal, spec, config, spec_text)
     return sf, ab
 
 
@@ -351,6 +407,11 @@ def _check_machine(mm: MealyMachine, sf: ShieldFile, ab: GridworldAbstraction, v
             raise v.fail(f"{w}.states[{n}]", "cell index off the map")
     if mm.states[0][0] != 0:
         raise v.fail(f"{w}.states[0]", "the start state must have t = 0")
+    if mm.monitors and (
+        len(mm.memory) != len(mm.states)
+        or any(len(q) != len(mm.monitors) or min(q, default=0) < 0 for q in mm.memory)
+    ):
+        raise v.fail(f"{w}.states", f"every state needs {len(mm.monitors)} automaton states")
     n_codes = N_ACTIONS**m
     seen: dict[int, int] = {}
     for n, (src, out, dst, inputs) in enumerate(mm.edges):
@@ -367,18 +428,29 @@ def _check_machine(mm: MealyMachine, sf: ShieldFile, ab: GridworldAbstraction, v
 
 def _parse_machine(raw: Any, v: _V, w: str) -> MealyMachine:
     group = tuple(v.ints(v.get(raw, "group", list, w), f"{w}.group"))
+    monitors: tuple[str, ...] = ()
+    if isinstance(raw, dict) and "monitors" in raw:
+        names = v.get(raw, "monitors", list, w)
+        if not all(isinstance(x, str) for x in names):
+            raise v.fail(f"{w}.monitors", "expected a list of obligation names")
+        monitors = tuple(names)
+    size = 3 if monitors else 2
     states = []
+    memory = []
     for n, s in enumerate(v.get(raw, "states", list, w)):
-        if not isinstance(s, list) or len(s) != 2 or not isinstance(s[0], int):
-            raise v.fail(f"{w}.states[{n}]", "expected [t, [cells]]")
+        if not isinstance(s, list) or len(s) != size or not isinstance(s[0], int):
+            shape = "[t, [cells], [automaton states]]" if monitors else "[t, [cells]]"
+            raise v.fail(f"{w}.states[{n}]", f"expected {shape}")
         states.append((s[0], tuple(v.ints(s[1], f"{w}.states[{n}][1]"))))
+        if monitors:
+            memory.append(tuple(v.ints(s[2], f"{w}.states[{n}][2]", len(monitors))))
     edges = []
     for n, e in enumerate(v.get(raw, "edges", list, w)):
         if not isinstance(e, list) or len(e) != 4:
             raise v.fail(f"{w}.edges[{n}]", "expected [src, output, dst, [inputs]]")
         s, o, d = v.ints(e[:3], f"{w}.edges[{n}]", 3)
         edges.append((s, o, d, tuple(v.ints(e[3], f"{w}.edges[{n}][3]"))))
-    return MealyMachine(group, states, edges)
+    return MealyMachine(group, states, edges, monitors, memory)
 
 
 def loads(text: str, file: str = "<shield>") -> ShieldFile:
@@ -450,6 +522,18 @@ def _load_npz(path: Path) -> ShieldFile:
                     for i, e in enumerate(ed)
                 ],
             )
+            if f"{w}_monitors" in z.files:
+                try:
+                    names = json.loads(str(z[f"{w}_monitors"]))
+                except (json.JSONDecodeError, ValueError) as e:
+                    raise v.fail(f"{w}_monitors", f"not JSON: {e}") from None
+                if not isinstance(names, list) or not all(isinstance(x, str) for x in names):
+                    raise v.fail(f"{w}_monitors", "expected a list of obligation names")
+                mem = z[f"{w}_memory"] if f"{w}_memory" in z.files else None
+                if mem is None or mem.dtype.kind not in "iu" or mem.ndim != 2:
+                    raise v.fail(f"{w}_memory", "expected a 2-d integer array")
+                mm.monitors = tuple(names)
+                mm.memory = [tuple(int(x) for x in row) for row in mem]
             _check_machine(mm, sf, ab, v, w)
             sf.machines.append(mm)
             n += 1
@@ -501,12 +585,16 @@ def to_dot(mm: MealyMachine, cols: int, *, max_inputs: int = 6) -> str:
 
 
 def verify_machine(sf: ShieldFile, mm: MealyMachine) -> list[tuple] | None:
-    """Explore the machine from its start over every proposal, against the explicit gridworld.
+    """Explore the machine from its start over every proposal, against the explicit gridworld
+    and the explicit automata of the file's spec.
 
-    Uses only the map (``GridworldAbstraction.move``, its obstacles) — never the BDDs.
-    A violation is: an output that puts an agent on an obstacle or two agents in one
-    cell, two agents swapping cells, a missing or repeated input, or an edge whose
-    target is not the successor state (at ``t + 1``, or ``-1`` at the horizon).
+    Uses only the map (``GridworldAbstraction.move``, its obstacles) and the spec's
+    automata stepped on the cells (:class:`~mbds_formal.shields.obligations.Obligation`)
+    — never the BDDs. A violation is: an output that puts an agent on an obstacle or two
+    agents in one cell, two agents swapping cells, an obligation of the group's agents
+    whose automaton reaches its sink, a missing or repeated input, or an edge whose
+    target is not the successor state (at ``t + 1`` with the stepped automaton states,
+    or ``-1`` at the horizon).
 
     Returns:
         ``None`` if none is reachable, else the trace ``[(t, cells, input, output), ..]``
@@ -514,6 +602,17 @@ def verify_machine(sf: ShieldFile, mm: MealyMachine) -> list[tuple] | None:
     """
     ab = GridworldAbstraction(sf.grid, sf.agents)
     m = len(mm.group)
+    group = tuple(mm.group)
+    compiled = sf.compiled(ab)
+    carried = [] if compiled is None else compiled.carried(group, builtin=False)
+    by_name = {o.name: o for o in carried}
+    missing = [x for x in mm.monitors if x not in by_name]
+    if missing:
+        return [(0, mm.states[0][1], None, None), f"unknown obligation {missing[0]} in the machine"]
+    lacking = [o.name for o in carried if o.kind == "monitor" and o.name not in mm.monitors]
+    if lacking:
+        return [(0, mm.states[0][1], None, None), f"no automaton states for {lacking[0]}"]
+    where = {x: n for n, x in enumerate(mm.monitors)}
     out_edges: dict[int, list] = {}
     for e in mm.edges:
         out_edges.setdefault(e[0], []).append(e)
@@ -528,6 +627,19 @@ def verify_machine(sf: ShieldFile, mm: MealyMachine) -> list[tuple] | None:
             n = src
         return [*reversed(steps), why]
 
+    def val(cells: Cells) -> dict:
+        return ab.valuation(tuple((c,) for c in cells), group)
+
+    # the automaton state of every carried obligation: stored for the monitors; for the
+    # memoryless ones (invariants, one-step formulas) a function of the last cells
+    def automata(n: int) -> dict[str, int]:
+        cells = mm.states[n][1]
+        mem = mm.memory_of(n)
+        out = {}
+        for o in carried:
+            out[o.name] = mem[where[o.name]] if o.name in where else o.start(val(cells))
+        return out
+
     todo = [0]
     while todo:
         n = todo.pop()
@@ -535,6 +647,10 @@ def verify_machine(sf: ShieldFile, mm: MealyMachine) -> list[tuple] | None:
         here = (t, cells, None, None)
         if len(set(cells)) != m or any(c in ab.obstacle_cells for c in cells):
             return trace(n, here, "unsafe state")
+        qs = automata(n)
+        bad = [o.name for o in carried if o.violated(qs[o.name])]
+        if bad:
+            return trace(n, here, f"obligation {bad[0]} violated")
         codes = sorted(c for e in out_edges.get(n, []) for c in e[3])
         if codes != list(range(N_ACTIONS**m)):
             return trace(n, here, "inputs missing or repeated")
@@ -547,8 +663,15 @@ def verify_machine(sf: ShieldFile, mm: MealyMachine) -> list[tuple] | None:
             for i, j in itertools.combinations(range(m), 2):
                 if nxt[i] == cells[j] and nxt[j] == cells[i]:
                     return trace(n, step, f"agents {mm.group[i]} and {mm.group[j]} swap cells")
-            want = (t + 1, nxt) if t + 1 < sf.k else None
-            got = None if dst < 0 else mm.states[dst]
+            v_next = val(nxt)
+            after = {o.name: o.step(qs[o.name], v_next) for o in carried}
+            broken = [o for o in carried if o.violated(after[o.name])]
+            if broken:
+                o = broken[0]
+                return trace(n, step, f"obligation {o.name} ({o.where()}) violated after {act}")
+            nmem = tuple(after[x] for x in mm.monitors)
+            want = (t + 1, nxt, nmem) if t + 1 < sf.k else None
+            got = None if dst < 0 else (*mm.states[dst], mm.memory_of(dst))
             if got != want:
                 return trace(n, step, f"edge leads to {got}, the gridworld to {want}")
             if dst >= 0 and dst not in parent:
@@ -561,10 +684,11 @@ def verify_machine(sf: ShieldFile, mm: MealyMachine) -> list[tuple] | None:
 
 
 def build_scheme(sf: ShieldFile, ab: GridworldAbstraction | None = None):
-    """The shielding scheme a file's ``scheme`` and ``config`` describe (built-in predicate).
+    """The shielding scheme a file's ``scheme``, ``config`` and spec describe.
 
     Raises:
         FormatError: a config field of the wrong type.
+        ShieldError: the stored spec does not fit the map and agents.
     """
     from mbds_formal.shields.centralized import CentralizedShielding
     from mbds_formal.shields.dynamic import DynamicShielding
@@ -572,14 +696,19 @@ def build_scheme(sf: ShieldFile, ab: GridworldAbstraction | None = None):
 
     ab = ab or GridworldAbstraction(sf.grid, sf.agents)
     v = _V("<config>")
+    spec = sf.compiled(ab)
+    duration = sf.config.get("duration")
+    if duration is not None and (not isinstance(duration, int) or isinstance(duration, bool)):
+        raise v.fail("$.config.duration", "expected int")
+    common: dict[str, Any] = {"terminal": sf.terminal, "spec": spec, "duration": duration}
     if sf.scheme == "central":
-        return CentralizedShielding(ab, sf.k, terminal=sf.terminal)
+        return CentralizedShielding(ab, sf.k, **common)
     if sf.scheme == "factored":
         rs = v.get(sf.config, "region_size", int, "$.config")
         cap = v.get(sf.config, "capacity", int, "$.config")
-        return FactoredShielding(ab, sf.k, region_size=rs, capacity=cap, terminal=sf.terminal)
+        return FactoredShielding(ab, sf.k, region_size=rs, capacity=cap, **common)
     radius = v.get(sf.config, "radius", int, "$.config")
-    return DynamicShielding(ab, sf.k, radius=radius, terminal=sf.terminal)
+    return DynamicShielding(ab, sf.k, radius=radius, **common)
 
 
 def synthesize(
@@ -592,23 +721,27 @@ def synthesize(
     terminal: bool = False,
     spec: Any = None,
     spec_name: str = "builtin",
+    spec_text: str | None = None,
     radius: int | None = None,
     region_size: int = 3,
     capacity: int = 2,
+    duration: int | None = None,
     max_states: int = 20_000,
 ) -> ShieldFile:
     """Synthesize the shields of a scheme from ``start`` and enumerate their Mealy machines.
 
-    ``central``: one machine over all agents (``spec`` is a parsed spec, solved on the
-    global game, or ``None`` for the built-in predicate, solved on the cells reachable
-    within ``k`` steps — the same machine, see :mod:`mbds_formal.shields.dynamic`).
-    ``factored``: one machine per non-empty region's shield; ``dynamic``: one per
-    initial cluster (both with the built-in predicate).
+    ``central``: one machine over all agents; ``factored``: one machine per non-empty
+    region's shield; ``dynamic``: one per initial group. Every scheme keeps the
+    gridworld's built-in predicate and carries the obligations of ``spec`` (a parsed
+    spec; ``spec_text`` is stored in the file so that ``mbds check`` can rebuild its
+    automata): a machine's states then include the automaton states of the obligations
+    with memory.
 
     Raises:
-        ShieldError: a bad scheme or start, or a machine above ``max_states``.
+        ShieldError: a bad scheme or start, a spec that does not fit, or a machine above
+            ``max_states``.
     """
-    from mbds_formal.shields.kstep import ShieldGame
+    from mbds_formal.shields.obligations import compile_spec
 
     if scheme not in SCHEMES:
         raise ShieldError(f"unknown scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
@@ -616,35 +749,45 @@ def synthesize(
     state = ab.abstract(start)
     if not ab.is_safe(state):
         raise ShieldError(f"start cells {list(start)} are not distinct free cells")
+    compiled = None if spec is None else compile_spec(spec, ab)
+    if compiled is not None and spec_text is None:
+        raise ShieldError("a spec needs its text (spec_text) to be stored in the shield file")
     cells = tuple(int(s[0]) for s in state)
     sf = ShieldFile(grid, agents, k, scheme, tuple(start), [], terminal, spec_name)
-    if scheme == "central":
-        group = tuple(range(agents))
-        if spec is None:  # the same shield on the cells reachable in k steps: much faster
-            from mbds_formal.shields.dynamic import GroupShieldFactory
-
-            gs = GroupShieldFactory(ab, k, terminal=terminal, cache=False).build(group, cells)
-            allowed: Callable = functools.partial(gs.allowed, ab)
-        else:
-            sh = ShieldGame(ab, spec=spec).kstep(state, k, terminal=terminal)
-            allowed = lambda t, cs: sh.allowed(t, tuple((c,) for c in cs))  # noqa: E731
-        sf.machines.append(enumerate_mealy(allowed, ab, group, cells, k, max_states=max_states))
-        return sf
-    if spec is not None:
-        raise ShieldError(f"the {scheme} scheme supports the built-in predicate only")
+    sf.spec_text = spec_text if compiled is not None else None
     if scheme == "factored":
         sf.config = {"region_size": region_size, "capacity": capacity}
-    else:
+    elif scheme == "dynamic":
         sf.config = {"radius": 2 * k if radius is None else radius}
+    if duration is not None:
+        sf.config["duration"] = duration
     scheme_obj = build_scheme(sf, ab)
     scheme_obj.reset(state)
-    entries = (
-        [(g, gs) for g, gs, _t in scheme_obj.shields.values()]  # type: ignore[union-attr]
-        if scheme == "factored"
-        else [(g, gs) for g, (gs, _t) in scheme_obj.shields.items()]  # type: ignore[union-attr]
-    )
+    if scheme == "central":
+        from mbds_formal.shields.local import GroupShieldFactory
+
+        # the central shield on the cells reachable in k steps: the same machine, much faster
+        group = tuple(range(agents))
+        factory = GroupShieldFactory(ab, k, terminal=terminal, cache=False, spec=compiled)
+        memory = dict(
+            zip((o.index for o in scheme_obj.game.monitors), scheme_obj.memory, strict=True)
+        )
+        entries = [(group, factory.build(group, state, memory))]
+    elif scheme == "factored":
+        entries = [(g, gs) for g, gs, _t in scheme_obj.shields.values()]  # type: ignore[union-attr]
+    else:
+        entries = [(g, gs) for g, (gs, _t) in scheme_obj.shields.items()]  # type: ignore[union-attr]
     for g, gs in sorted(entries, key=lambda e: e[0]):
         mine = tuple(cells[i] for i in g)
-        fn = functools.partial(gs.allowed, ab)
-        sf.machines.append(enumerate_mealy(fn, ab, g, mine, k, max_states=max_states))
+        monitors = gs.shield.game.monitors
+        mem = gs.shield.memory
+
+        def allowed(t: int, cs: Cells, q: tuple[int, ...] = (), gs=gs) -> frozenset:
+            return gs.allowed(t, tuple((c,) for c in cs), q)
+
+        sf.machines.append(
+            enumerate_mealy(
+                allowed, ab, g, mine, k, monitors=monitors, memory=mem, max_states=max_states
+            )
+        )
     return sf

@@ -22,15 +22,16 @@ def test_synth_inspect_check_central(tmp_path, capsys):
     assert "answered safely" in capsys.readouterr().out
 
 
-def test_spec_that_does_not_fit_falls_back_to_builtin(tmp_path, capsys):
+def test_spec_that_does_not_fit_is_a_positioned_error(tmp_path, capsys):
     out = tmp_path / "s.json"
     spec = tmp_path / "c.ltl"
     spec.write_text("output pos[2] : 0..15\nguarantee G(pos[0] != pos[1])\n")
     assert (
-        main(["synth", str(spec), "--map", "ISR", "--agents", "2", "--k", "1", "-o", str(out)]) == 0
+        main(["synth", str(spec), "--map", "ISR", "--agents", "2", "--k", "1", "-o", str(out)]) == 2
     )
-    assert "built-in" in capsys.readouterr().err
-    assert files.load(out).spec == "builtin"
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{spec}:1:8:" in err[0] and "0..89" in err[0], err
+    assert not out.exists()
 
 
 def test_spec_that_fits_is_used(tmp_path):

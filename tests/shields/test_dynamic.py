@@ -16,7 +16,8 @@ from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbs
 from mbds_formal.errors import ShieldError
 from mbds_formal.shields.centralized import CentralizedShielding
 from mbds_formal.shields.check import check_shielding
-from mbds_formal.shields.dynamic import DynamicShielding, LocalGridAbstraction, cluster_agents
+from mbds_formal.envs.gridworld_local import LocalGridAbstraction
+from mbds_formal.shields.dynamic import DynamicShielding, cluster_agents
 from mbds_formal.shields.kstep import ShieldGame
 from tests.shields.helpers import (
     ShieldMachine,
@@ -73,7 +74,7 @@ def test_clustering_uses_moves_around_obstacles():
     # (0,0) and (0,2) are 2 apart in the open, but 6 moves apart around the wall
     grid = parse_map("grid\n.#.\n.#.\n...\n")
     ab = GridworldAbstraction(grid, 3)
-    cells = [ab.cell_index(c) for c in [(0, 0), (0, 2), (2, 2)]]
+    cells = [(ab.cell_index(c),) for c in [(0, 0), (0, 2), (2, 2)]]
     assert cluster_agents(ab, cells, 2) == [(0,), (1, 2)]
     assert cluster_agents(ab, cells, 6) == [(0, 1, 2)]
     assert cluster_agents(ab, cells, 3) == [(0,), (1, 2)]
@@ -140,7 +141,7 @@ def test_local_abstraction_matches_explicit_solver():
     """The local game (domains = the cells reachable in k moves, plus each agent's last move)
     against the reference solver, and against the global gridworld shield."""
     from mbds_formal.games.explicit import explicit_bounded_safety
-    from mbds_formal.shields.dynamic import reachable_cells
+    from mbds_formal.envs.gridworld_local import reachable_cells
 
     grid = parse_map("grid\n....\n.#..\n....\n")
     base = GridworldAbstraction(grid, 2)
@@ -183,12 +184,13 @@ def test_bdd_decide_equals_nearest_over_enumeration(monkeypatch):
     grid = parse_map("grid\n.....\n.#...\n.....\n")
     base = GridworldAbstraction(grid, 3)
     cells = [base.cell_index(c) for c in [(0, 0), (0, 1), (1, 0)]]
-    gs = dyn.GroupShieldFactory(base, 2).build((0, 1, 2), cells)
-    ok = gs.allowed(base, 0, cells)
+    state = tuple((c,) for c in cells)
+    gs = dyn.GroupShieldFactory(base, 2).build((0, 1, 2), state)
+    ok = gs.allowed(0, state)
     for p in joint_actions(base)[::7]:
-        want = gs.decide(base, 0, cells, p)
+        want = gs.decide(0, state, p)
         monkeypatch.setattr(dyn, "ENUMERATE_UP_TO", 0)
-        assert gs.decide(base, 0, cells, p) == want, p
+        assert gs.decide(0, state, p) == want, p
         monkeypatch.setattr(dyn, "ENUMERATE_UP_TO", 4)
         assert want in ok
 
