@@ -14,18 +14,35 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from mbds_formal import __version__
+from mbds_formal.commands.common import HelpFormatter, document_defaults
 from mbds_formal.errors import MbdsError
 
 __all__ = ["main", "COMMANDS"]
 
-COMMANDS = ("demo", "compile", "solve", "synth", "inspect", "check", "experiment", "bench")
+COMMANDS = (
+    "demo",
+    "compile",
+    "solve",
+    "synth",
+    "inspect",
+    "check",
+    "simulate",
+    "experiment",
+    "bench",
+)
 """Sub-command modules under :mod:`mbds_formal.commands`, in help order."""
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args: Any, **kw: Any) -> None:
+        # every command's help alike: no reST markup, defaults shown (a command's own
+        # formatter_class is replaced; HelpFormatter keeps numbered lists and literal blocks)
+        kw["formatter_class"] = HelpFormatter
+        super().__init__(*args, **kw)
+
     def error(self, message: str) -> NoReturn:  # one line, exit 2, like every other error
         self.exit(2, f"mbds: error: {message}\n")
 
@@ -43,6 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
             raise
         p = mod.add_parser(sub)
         p.set_defaults(_run=mod.run)
+    document_defaults(parser)
     return parser
 
 
@@ -60,6 +78,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mbds: interrupted", file=sys.stderr)
         return 130
+    except RecursionError:  # a traversal that should not recurse still does: one line anyway
+        print(
+            "mbds: error: the input is nested too deeply for Python's recursion limit "
+            "(please report this input)",
+            file=sys.stderr,
+        )
+        return 2
     except OSError as e:
         name = getattr(e, "filename", None)
         where = f"{name}: " if name else ""

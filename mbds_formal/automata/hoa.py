@@ -194,31 +194,47 @@ class _Reader:
     def integer(self) -> int:
         return int(self.expect("INT").text)
 
-    # label expressions: or := and ('|' and)*, and := not ('&' not)*, not := '!' not | atom
+    # label expressions: or := and ('|' and)*, and := not ('&' not)*,
+    # not := '!' not | '(' or ')' | atom; parsed on an explicit stack (one frame per
+    # open parenthesis), so a label may nest as deeply as it likes
     def label(self) -> BDDNode:
-        u = self.conj()
-        while self.peek().kind == "PUNCT" and self.peek().text == "|":
-            self.next()
-            u = u | self.conj()
-        return u
+        mgr = self.mgr
+        stack: list[tuple[list[BDDNode], list[BDDNode], int]] = []
+        ors: list[BDDNode] = []
+        ands: list[BDDNode] = []
+        negs = 0
+        while True:
+            t = self.peek()
+            if t.kind == "PUNCT" and t.text == "!":
+                self.next()
+                negs += 1
+                continue
+            if t.kind == "PUNCT" and t.text == "(":
+                self.next()
+                stack.append((ors, ands, negs))
+                ors, ands, negs = [], [], 0
+                continue
+            u = self.label_atom()
+            while True:
+                ands.append(~u if negs % 2 else u)
+                negs = 0
+                t = self.peek()
+                if t.kind == "PUNCT" and t.text in ("&", "|"):
+                    self.next()
+                    if t.text == "|":
+                        ors.append(_fold_and(mgr, ands))
+                        ands = []
+                    break
+                u = mgr.false
+                for w in [*ors, _fold_and(mgr, ands)]:
+                    u = u | w
+                if not stack:
+                    return u
+                self.expect("PUNCT", ")")
+                ors, ands, negs = stack.pop()
 
-    def conj(self) -> BDDNode:
-        u = self.neg()
-        while self.peek().kind == "PUNCT" and self.peek().text == "&":
-            self.next()
-            u = u & self.neg()
-        return u
-
-    def neg(self) -> BDDNode:
+    def label_atom(self) -> BDDNode:
         t = self.peek()
-        if t.kind == "PUNCT" and t.text == "!":
-            self.next()
-            return ~self.neg()
-        if t.kind == "PUNCT" and t.text == "(":
-            self.next()
-            u = self.label()
-            self.expect("PUNCT", ")")
-            return u
         if t.kind == "ID" and t.text in ("t", "f"):
             self.next()
             return self.mgr.true if t.text == "t" else self.mgr.false
@@ -503,6 +519,13 @@ class _Reader:
             check=False,
         )
         return prune(aut)
+
+
+def _fold_and(mgr: BDDManager, us: list[BDDNode]) -> BDDNode:
+    u = mgr.true
+    for w in us:
+        u = u & w
+    return u
 
 
 def _acc_eval(cond: object, marks: frozenset[int]) -> bool:

@@ -141,55 +141,64 @@ def _parse_expr(text: Any, mgr: BDDManager, names: list[str], where: str) -> BDD
             raise _Bad(f"{where}: bad guard {text!r} at character {pos + 1}")
         toks.append(m.group(m.lastindex or 0))
         pos = m.end()
+    # disj := conj ('|' conj)*, conj := neg ('&' neg)*, neg := '!' neg | '(' disj ')' | atom,
+    # on an explicit stack (one frame per open parenthesis): guards may nest deeply
+    stack: list[tuple[list[BDDNode], list[BDDNode], int]] = []
+    ors: list[BDDNode] = []
+    ands: list[BDDNode] = []
+    negs = 0
     i = 0
-
-    def peek() -> str | None:
-        return toks[i] if i < len(toks) else None
-
-    def disj() -> BDDNode:
-        nonlocal i
-        u = conj()
-        while peek() == "|":
-            i += 1
-            u = u | conj()
-        return u
-
-    def conj() -> BDDNode:
-        nonlocal i
-        u = neg()
-        while peek() == "&":
-            i += 1
-            u = u & neg()
-        return u
-
-    def neg() -> BDDNode:
-        nonlocal i
-        t = peek()
+    while True:
+        t = toks[i] if i < len(toks) else None
         i += 1
         if t == "!":
-            return ~neg()
+            negs += 1
+            continue
         if t == "(":
-            u = disj()
-            if peek() != ")":
-                raise _Bad(f"{where}: unbalanced parentheses in guard {text!r}")
-            i += 1
-            return u
+            stack.append((ors, ands, negs))
+            ors, ands, negs = [], [], 0
+            continue
         if t in ("t", "f"):
-            return mgr.true if t == "t" else mgr.false
-        if t is not None and t.isdigit():
+            u = mgr.true if t == "t" else mgr.false
+        elif t is not None and t.isdigit():
             k = int(t)
             if k >= len(names):
                 raise _Bad(f"{where}: atom index {k} out of range ({len(names)} atoms)")
-            return mgr.var(names[k])
-        raise _Bad(f"{where}: bad guard {text!r}")
-
-    try:
-        u = disj()
-    finally:
-        # break the closure cycles (they hold the manager) before any node escapes
-        disj = conj = neg = None  # type: ignore[assignment]
+            u = mgr.var(names[k])
+        else:
+            raise _Bad(f"{where}: bad guard {text!r}")
+        done = False
+        while True:
+            ands.append(~u if negs % 2 else u)
+            negs = 0
+            t = toks[i] if i < len(toks) else None
+            if t in ("&", "|"):
+                i += 1
+                if t == "|":
+                    ors.append(_conj(mgr, ands))
+                    ands = []
+                break
+            u = mgr.false
+            for w in [*ors, _conj(mgr, ands)]:
+                u = u | w
+            if not stack:
+                done = True
+                break
+            if t != ")":
+                raise _Bad(f"{where}: unbalanced parentheses in guard {text!r}")
+            i += 1
+            ors, ands, negs = stack.pop()
+        if done:
+            break
     if i != len(toks):
         raise _Bad(f"{where}: trailing text in guard {text!r}")
+    return u
+
+
+def _conj(mgr: BDDManager, us: list[BDDNode]) -> BDDNode:
+    u = mgr.true
+    for w in us:
+        u = u & w
     return u
 
 

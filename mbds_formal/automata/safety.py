@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from typing import Any, TypeAlias
 
-from mbds_formal.ltl.ast import Atom
+from mbds_formal.ltl.ast import Atom, fold
 from mbds_formal.ltl.printer import atom_label as _printer_label
 from mbds_formal.symbolic.backend import BDDManager, BDDNode
 
@@ -92,52 +92,51 @@ def copy_guard(
     The source manager is ``u.bdd``; variables missing in ``dst`` must be
     declared by the caller. ``memo`` may be shared between calls on one source.
     """
-    if memo is None:
-        memo = {}
-    src = u.bdd
-    if u == src.true:
-        return dst.true
-    if u == src.false:
-        return dst.false
-    key = int(u)
-    hit = memo.get(key)
-    if hit is not None:
-        return hit
-    var, lo, hi = _split(u)
-    x = dst.var(rename[var])
-    r = (x & copy_guard(hi, dst, rename, memo)) | (~x & copy_guard(lo, dst, rename, memo))
-    memo[key] = r
-    return r
+    return substitute_guard(u, dst, _Renamed(dst, rename), memo)
+
+
+class _Renamed:
+    """``values[v]`` of :func:`substitute_guard` for a renaming: the variable ``rename[v]``."""
+
+    def __init__(self, dst: BDDManager, rename: Mapping[str, str]) -> None:
+        self.dst, self.rename = dst, rename
+
+    def __getitem__(self, var: str) -> BDDNode:
+        return self.dst.var(self.rename[var])
 
 
 def substitute_guard(
     u: BDDNode,
     dst: BDDManager,
-    values: Mapping[str, BDDNode],
+    values: Mapping[str, BDDNode] | _Renamed,
     memo: dict[Any, BDDNode] | None = None,
 ) -> BDDNode:
     """The guard ``u`` with every atom variable ``v`` replaced by the BDD ``values[v]`` of
     manager ``dst`` (Shannon expansion on ``u``'s nodes): how a product puts an automaton's
     guards over the variables of the states it reads. ``memo`` may be shared between
-    calls on guards of one automaton with the same ``values``.
+    calls on guards of one automaton with the same ``values``. No recursion: a guard
+    over many atoms is as deep as its number of variables.
     """
     if memo is None:
         memo = {}
     src = u.bdd
-    if u == src.true:
-        return dst.true
-    if u == src.false:
-        return dst.false
-    key = int(u)
-    hit = memo.get(key)
-    if hit is not None:
-        return hit
-    var, lo, hi = _split(u)
-    x = values[var]
-    high = substitute_guard(hi, dst, values, memo)
-    r = (x & high) | (~x & substitute_guard(lo, dst, values, memo))
-    memo[key] = r
-    return r
+
+    def children(w: BDDNode) -> list[BDDNode]:
+        if w == src.true or w == src.false:
+            return []
+        _, lo, hi = _split(w)
+        return [hi, lo]
+
+    def combine(w: BDDNode, args: list[BDDNode]) -> BDDNode:
+        if w == src.true:
+            return dst.true
+        if w == src.false:
+            return dst.false
+        x = values[w.var]
+        high, low = args
+        return (x & high) | (~x & low)
+
+    return fold(u, children, combine, memo=memo, key=int)
 
 
 def _top(mgr: BDDManager, *us: BDDNode) -> str | None:
@@ -160,33 +159,57 @@ def cover(mgr: BDDManager, lower: BDDNode, upper: BDDNode | None = None) -> list
     if upper is None:
         upper = lower
     memo: dict[tuple[int, int], tuple[list[dict[str, bool]], BDDNode]] = {}
-
-    def isop(lo: BDDNode, up: BDDNode) -> tuple[list[dict[str, bool]], BDDNode]:
-        if lo == mgr.false:
-            return [], mgr.false
-        if up == mgr.true:
-            return [{}], mgr.true
-        key = (int(lo), int(up))
-        hit = memo.get(key)
-        if hit is not None:
-            return hit
-        x = _top(mgr, lo, up)
-        assert x is not None, (lo, up)
-        l0, l1 = mgr.let({x: False}, lo), mgr.let({x: True}, lo)
-        u0, u1 = mgr.let({x: False}, up), mgr.let({x: True}, up)
-        c0, f0 = isop(l0 & ~u1, u0)
-        c1, f1 = isop(l1 & ~u0, u1)
-        c2, f2 = isop((l0 & ~f0) | (l1 & ~f1), u0 & u1)
+    Result = tuple[list[dict[str, bool]], BDDNode]
+    # The recursion isop(lo, up) = combine(isop(a), isop(b), isop(c)), where c depends on
+    # the results of a and b, runs on an explicit stack of frames
+    # [lo, up, stage, x, l0, l1, u0, u1, results so far]: a guard over many atoms is as
+    # deep as its number of variables.
+    stack: list[list] = [[lower, upper, 0, None, None, None, None, None, []]]
+    ret: Result | None = None
+    while stack:
+        fr = stack[-1]
+        lo, up, stage = fr[0], fr[1], fr[2]
+        if stage == 0:
+            if lo == mgr.false:
+                ret = ([], mgr.false)
+            elif up == mgr.true:
+                ret = ([{}], mgr.true)
+            else:
+                ret = memo.get((int(lo), int(up)))
+            if ret is not None:
+                stack.pop()
+                if stack:
+                    stack[-1][8].append(ret)
+                continue
+            x = _top(mgr, lo, up)
+            assert x is not None, (lo, up)
+            l0, l1 = mgr.let({x: False}, lo), mgr.let({x: True}, lo)
+            u0, u1 = mgr.let({x: False}, up), mgr.let({x: True}, up)
+            fr[2:8] = [1, x, l0, l1, u0, u1]
+            stack.append([l0 & ~u1, u0, 0, None, None, None, None, None, []])
+            continue
+        x, l0, l1, u0, u1, done = fr[3], fr[4], fr[5], fr[6], fr[7], fr[8]
+        if stage == 1:
+            fr[2] = 2
+            stack.append([l1 & ~u0, u1, 0, None, None, None, None, None, []])
+            continue
+        if stage == 2:
+            (_, f0), (_, f1) = done
+            fr[2] = 3
+            stack.append([(l0 & ~f0) | (l1 & ~f1), u0 & u1, 0, None, None, None, None, None, []])
+            continue
+        (c0, f0), (c1, f1), (c2, f2) = done
         xv = mgr.var(x)
         f = (~xv & f0) | (xv & f1) | f2
         cubes = [{**c, x: False} for c in c0] + [{**c, x: True} for c in c1] + c2
-        memo[key] = (cubes, f)
-        return cubes, f
-
-    cubes, _ = isop(lower, upper)
-    isop = None  # type: ignore[assignment]  # break the closure cycle that holds BDD nodes
+        ret = (cubes, f)
+        memo[(int(lo), int(up))] = ret
+        stack.pop()
+        if stack:
+            stack[-1][8].append(ret)
     memo.clear()
-    return cubes
+    assert ret is not None
+    return ret[0]
 
 
 def guard_to_expr(

@@ -55,6 +55,7 @@ from mbds_formal.ltl.ast import (
     Not,
     UnOp,
     atoms,
+    fold,
 )
 from mbds_formal.ltl.classify import check_safety
 from mbds_formal.ltl.printer import to_string
@@ -88,30 +89,44 @@ class _NNF:
         """Pairs ``(stronger, weaker)`` of valid implications between chain obligations."""
 
     def __call__(self, f: Formula, neg: bool = False) -> Formula:
-        key = (f, neg)
-        hit = self.memo.get(key)
-        if hit is None:
-            hit = self._nnf(f, neg)
-            self.memo[key] = hit
-        return hit
+        return fold((f, neg), self._children, self._combine, memo=self.memo)  # type: ignore[arg-type]
 
-    def _nnf(self, f: Formula, neg: bool) -> Formula:
+    @staticmethod
+    def _children(item: tuple[Formula, bool]) -> list[tuple[Formula, bool]]:
+        f, neg = item
+        if isinstance(f, Not):
+            return [(f.arg, not neg)]
+        if isinstance(f, UnOp | Bounded):
+            return [(f.arg, neg)]
+        if isinstance(f, BinOp):
+            a, b = f.lhs, f.rhs
+            if f.op == "->":
+                return [(a, not neg), (b, neg)]
+            if f.op in ("<->", "xor"):
+                if (f.op == "<->") != neg:
+                    return [(a, False), (b, False), (a, True), (b, True)]
+                return [(a, False), (b, True), (a, True), (b, False)]
+            return [(a, neg), (b, neg)]
+        return []
+
+    def _combine(self, item: tuple[Formula, bool], args: list[Formula]) -> Formula:
+        f, neg = item
         pos = f.pos
         if isinstance(f, Const):
             return Const(f.value != neg, pos=pos)
         if isinstance(f, AP | Cmp):
             return Not(f, pos=pos) if neg else f
         if isinstance(f, Not):
-            return self(f.arg, not neg)
+            return args[0]
         if isinstance(f, UnOp):
             if f.op == "X":
-                return UnOp("X", self(f.arg, neg), pos=pos)
+                return UnOp("X", args[0], pos=pos)
             if f.op == "X[!]":
-                return UnOp("X" if neg else "X[!]", self(f.arg, neg), pos=pos)
+                return UnOp("X" if neg else "X[!]", args[0], pos=pos)
             op = {"F": "G", "G": "F"}[f.op] if neg else f.op
-            return UnOp(op, self(f.arg, neg), pos=pos)  # type: ignore[arg-type]
+            return UnOp(op, args[0], pos=pos)  # type: ignore[arg-type]
         if isinstance(f, Bounded):
-            g = self(f.arg, neg)
+            g = args[0]
             op = f.op if not neg or f.op == "X" else {"F": "G", "G": "F"}[f.op]
             if op == "X":
                 return self._xs(g, f.lo)
@@ -124,30 +139,21 @@ class _NNF:
                 chain = nxt
             return self._xs(chain, f.lo)
         assert isinstance(f, BinOp), f
-        a, b = f.lhs, f.rhs
         op = f.op
         if op in ("&", "|"):
             dual_op: Literal["&", "|"] = "|" if op == "&" else "&"
-            return BinOp(dual_op if neg else op, self(a, neg), self(b, neg), pos=pos)
+            return BinOp(dual_op if neg else op, args[0], args[1], pos=pos)
         if op == "->":
-            return BinOp("&" if neg else "|", self(a, not neg), self(b, neg), pos=pos)
+            return BinOp("&" if neg else "|", args[0], args[1], pos=pos)
         if op in ("<->", "xor"):
-            eq = (op == "<->") != neg
-            if eq:
-                return BinOp(
-                    "|",
-                    BinOp("&", self(a), self(b), pos=pos),
-                    BinOp("&", self(a, True), self(b, True), pos=pos),
-                    pos=pos,
-                )
             return BinOp(
                 "|",
-                BinOp("&", self(a), self(b, True), pos=pos),
-                BinOp("&", self(a, True), self(b), pos=pos),
+                BinOp("&", args[0], args[1], pos=pos),
+                BinOp("&", args[2], args[3], pos=pos),
                 pos=pos,
             )
         dual = {"U": "R", "R": "U", "W": "M", "M": "W"}
-        return BinOp(dual[op] if neg else op, self(a, neg), self(b, neg), pos=pos)  # type: ignore[arg-type]
+        return BinOp(dual[op] if neg else op, args[0], args[1], pos=pos)  # type: ignore[arg-type]
 
     @staticmethod
     def _xs(g: Formula, n: int) -> Formula:
@@ -159,8 +165,12 @@ class _NNF:
 def _first_unsafe(g: Formula, allow_strong_next: bool) -> Formula | None:
     """The first sub-formula of an NNF formula outside the safety fragment."""
     stack = [g]
+    seen: set[int] = set()  # the NNF is a DAG: `<->` shares its sides
     while stack:
         h = stack.pop()
+        if id(h) in seen:
+            continue
+        seen.add(id(h))
         if isinstance(h, UnOp):
             if h.op == "F" or (h.op == "X[!]" and not allow_strong_next):
                 return h
@@ -221,64 +231,73 @@ class _Progression:
             self.defs[self.ob_var[g]] = self.prog(g)
 
     def prog(self, g: Formula) -> BDDNode:
-        hit = self.memo.get(g)
-        if hit is not None:
-            return hit
+        return fold(g, self._prog_children, self._prog_combine, memo=self.memo)  # type: ignore[arg-type]
+
+    @staticmethod
+    def _prog_children(g: Formula) -> list[Formula]:
+        # in the order the definitions below evaluate them (it numbers the obligations)
+        if isinstance(g, UnOp) and g.op == "G":
+            return [g.arg]
+        if isinstance(g, BinOp):
+            return [g.lhs, g.rhs] if g.op in ("&", "|") else [g.rhs, g.lhs]
+        return []
+
+    def _prog_combine(self, g: Formula, args: list[BDDNode]) -> BDDNode:
         mgr = self.mgr
         if isinstance(g, Const):
-            r = mgr.true if g.value else mgr.false
-        elif isinstance(g, AP | Cmp):
-            r = mgr.var(self.atom_var[g])
-        elif isinstance(g, Not):
+            return mgr.true if g.value else mgr.false
+        if isinstance(g, AP | Cmp):
+            return mgr.var(self.atom_var[g])
+        if isinstance(g, Not):
             assert isinstance(g.arg, AP | Cmp), g
-            r = ~mgr.var(self.atom_var[g.arg])
-        elif isinstance(g, UnOp):
+            return ~mgr.var(self.atom_var[g.arg])
+        if isinstance(g, UnOp):
             if g.op in ("X", "X[!]"):  # X[!] only when the classifier accepted it
-                r = self.ob(g.arg)
-            else:
-                assert g.op == "G", g
-                r = self.prog(g.arg) & self.ob(g)
-        else:
-            assert isinstance(g, BinOp), g
-            if g.op == "&":
-                r = self.prog(g.lhs) & self.prog(g.rhs)
-            elif g.op == "|":
-                r = self.prog(g.lhs) | self.prog(g.rhs)
-            elif g.op == "W":
-                r = self.prog(g.rhs) | (self.prog(g.lhs) & self.ob(g))
-            else:
-                assert g.op == "R", g
-                r = self.prog(g.rhs) & (self.prog(g.lhs) | self.ob(g))
-        self.memo[g] = r
-        return r
+                return self.ob(g.arg)
+            assert g.op == "G", g
+            return args[0] & self.ob(g)
+        assert isinstance(g, BinOp), g
+        if g.op == "&":
+            return args[0] & args[1]
+        if g.op == "|":
+            return args[0] | args[1]
+        rhs, lhs = args
+        if g.op == "W":
+            return rhs | (lhs & self.ob(g))
+        assert g.op == "R", g
+        return rhs & (lhs | self.ob(g))
 
 
 def _boundary(mgr: BDDManager, t: BDDNode, num_atoms: int) -> dict[BDDNode, BDDNode]:
     """Split ``t`` at the atom/obligation boundary: successor node -> guard."""
-    memo: dict[int, dict[BDDNode, BDDNode]] = {}
     var_cache: dict[str, BDDNode] = {}
 
-    def walk(u: BDDNode) -> dict[BDDNode, BDDNode]:
-        if u.var is None or mgr.level_of_var(u.var) >= num_atoms:
+    def below(u: BDDNode) -> bool:
+        return u.var is None or mgr.level_of_var(u.var) >= num_atoms
+
+    def children(u: BDDNode) -> list[BDDNode]:
+        if below(u):
+            return []
+        _, lo, hi = _split(u)
+        return [lo, hi]
+
+    def combine(u: BDDNode, args: list[dict[BDDNode, BDDNode]]) -> dict[BDDNode, BDDNode]:
+        if below(u):
             return {u: mgr.true}
-        key = int(u)
-        hit = memo.get(key)
-        if hit is not None:
-            return hit
-        var, lo, hi = _split(u)
+        var = u.var
         x = var_cache.get(var)
         if x is None:
             x = var_cache[var] = mgr.var(var)
         out: dict[BDDNode, BDDNode] = {}
-        for node, g in walk(lo).items():
+        for node, g in args[0].items():
             out[node] = ~x & g
-        for node, g in walk(hi).items():
+        for node, g in args[1].items():
             out[node] = (out[node] | (x & g)) if node in out else (x & g)
-        memo[key] = out
         return out
 
-    out = walk(t)
-    walk = None  # type: ignore[assignment]  # break the closure cycle that holds BDD nodes
+    memo: dict = {}
+    out = fold(t, children, combine, memo=memo, key=int)
+    memo.clear()
     return out
 
 

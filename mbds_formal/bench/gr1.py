@@ -22,13 +22,22 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from mbds_formal.games.arena import GR1Game
 
-__all__ = ["run_gr1_bench", "format_gr1_markdown", "main", "omega_automaton"]
+__all__ = [
+    "run_gr1_bench",
+    "format_gr1_markdown",
+    "format_gr1_row",
+    "format_gr1_footer",
+    "GR1_HEADER",
+    "main",
+    "omega_automaton",
+]
 
 TOOLS = ("ours", "omega", "slugs")
 
@@ -45,12 +54,14 @@ def run_gr1_bench(
     timeout: float = 120.0,
     only: str | None = None,
     strategy: bool = True,
+    on_row: Callable[[dict, int, int], None] | None = None,
 ) -> list[dict]:
     """Solve every ``*.slugsin`` in ``dir`` with each tool; one row per instance.
 
     Row keys: ``instance``; per tool ``T`` in ``ours, omega, slugs``:
     ``T_verdict`` (``realizable``, ``unrealizable``, ``timeout``, ``error``,
     ``absent``, ``skipped``), ``T_win_s``, ``T_strategy_s``, ``T_peak_nodes``.
+    ``on_row(row, done, total)`` is called as each row completes (for progress).
     """
     files = sorted(Path(dir).glob("*.slugsin"), key=_natural)
     if only:
@@ -70,6 +81,8 @@ def run_gr1_bench(
         else:
             row["slugs_verdict"] = "absent" if slugs else "skipped"
         rows.append(row)
+        if on_row is not None:
+            on_row(row, len(rows), len(files))
     return rows
 
 
@@ -240,35 +253,44 @@ def _num(x: float | int | str | None, digits: int = 2) -> str:
     return f"{x:.{digits}f}"
 
 
-def format_gr1_markdown(rows: list[dict]) -> str:
-    """The rows as a Markdown table (plus the speed-up of our winning set over omega's)."""
-    head = (
-        "| instance | ours | omega | slugs | ours win s | omega win s | speed-up | slugs win s "
-        "| ours strategy s | omega strategy s | ours peak nodes | omega peak nodes |\n"
-        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"
+GR1_HEADER = (
+    "| instance | ours | omega | slugs | ours win s | omega win s | speed-up | slugs win s "
+    "| ours strategy s | omega strategy s | ours peak nodes | omega peak nodes |\n"
+    "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"
+)
+"""The first two lines of the Markdown table."""
+
+
+def format_gr1_row(r: dict) -> str:
+    """One row of the Markdown table."""
+    ow, mw = r.get("ours_win_s"), r.get("omega_win_s")
+    speed = f"{mw / ow:.1f}x" if ow and mw else "–"
+    return (
+        f"| {r['instance']} | {r.get('ours_verdict', '–')} | {r.get('omega_verdict', '–')} "
+        f"| {r.get('slugs_verdict', '–')} | {_num(ow)} | {_num(mw)} | {speed} "
+        f"| {_num(r.get('slugs_win_s'))} | {_num(r.get('ours_strategy_s'))} "
+        f"| {_num(r.get('omega_strategy_s'))} | {_num(r.get('ours_peak_nodes'))} "
+        f"| {_num(r.get('omega_peak_nodes'))} |"
     )
-    out = [head]
-    for r in rows:
-        ow, mw = r.get("ours_win_s"), r.get("omega_win_s")
-        speed = f"{mw / ow:.1f}x" if ow and mw else "–"
-        out.append(
-            f"| {r['instance']} | {r.get('ours_verdict', '–')} | {r.get('omega_verdict', '–')} "
-            f"| {r.get('slugs_verdict', '–')} | {_num(ow)} | {_num(mw)} | {speed} "
-            f"| {_num(r.get('slugs_win_s'))} | {_num(r.get('ours_strategy_s'))} "
-            f"| {_num(r.get('omega_strategy_s'))} | {_num(r.get('ours_peak_nodes'))} "
-            f"| {_num(r.get('omega_peak_nodes'))} |"
-        )
+
+
+def format_gr1_footer(rows: list[dict]) -> str:
+    """The line under the table: whether the verdicts agree with omega's."""
     agree = all(
         r.get("ours_verdict") == r.get("omega_verdict")
         for r in rows
         if r.get("omega_verdict") in ("realizable", "unrealizable")
     )
-    out.append("")
-    out.append(
+    return (
         "Verdicts agree with omega on every instance both finished."
         if agree
         else "**Verdicts disagree with omega on some instance.**"
     )
+
+
+def format_gr1_markdown(rows: list[dict]) -> str:
+    """The rows as a Markdown table (plus the speed-up of our winning set over omega's)."""
+    out = [GR1_HEADER, *(format_gr1_row(r) for r in rows), "", format_gr1_footer(rows)]
     return "\n".join(out) + "\n"
 
 

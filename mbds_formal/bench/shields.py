@@ -7,6 +7,9 @@ Three measurements, all seeded:
 - **recompute**: the time to synthesize one group shield (the local k-step game
   of :mod:`mbds_formal.shields.dynamic`, cache off) and answer its first query,
   for ``k = 1..5`` and groups of ``1..max_group`` agents standing side by side;
+- **specs**: dynamic shielding with each spec of ``specs/gridworld`` on ISR (4 agents,
+  ``k = 3``, random proposals): the steady-state query time per agent and the time of
+  every group shield synthesis (the product with the spec's automata), cache on;
 - **scaling**: a generated map (default 30 x 30, 15 % random obstacles) with N
   agents walking randomly; seconds per step, peak memory, shield count,
   recomputations and interventions for dynamic, factored and centralized
@@ -20,11 +23,13 @@ import multiprocessing as mp
 import resource
 import statistics
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mbds_formal.envs import gridworld_local  # noqa: F401  (imported before the children fork)
 from mbds_formal.envs.gridmap import GridMap
 from mbds_formal.envs.gridworld import GridworldAbstraction
 
@@ -34,6 +39,7 @@ __all__ = [
     "query_bench",
     "recompute_bench",
     "scaling_run",
+    "spec_bench",
     "run_shield_bench",
     "format_markdown",
     "main",
@@ -90,7 +96,12 @@ def _in_child(fn: Any, args: tuple, timeout: float) -> dict[str, Any] | str:
     q = ctx.Queue()
     p = ctx.Process(target=lambda: q.put(fn(*args)))
     p.start()
-    p.join(timeout)
+    try:
+        p.join(timeout)
+    except BaseException:  # Ctrl-C: do not leave the child running
+        p.terminate()
+        p.join()
+        raise
     if p.is_alive():
         p.terminate()
         p.join()
@@ -162,9 +173,11 @@ def recompute_bench(
     ks: Sequence[int] = (1, 2, 3, 4, 5),
     sizes: Sequence[int] = (1, 2, 3, 4),
     timeout: float = 30.0,
+    on_row: Callable[[dict[str, Any]], object] | None = None,
 ) -> list[dict[str, Any]]:
     """Synthesis + first query of one group shield (cache off), agents side by side; each
-    in a child process killed after ``timeout`` s (then larger groups at that k are skipped)."""
+    in a child process killed after ``timeout`` s (then larger groups at that k are skipped).
+    ``on_row(row)`` is called as each row completes (progress only)."""
     from mbds_formal.shields.local import GroupShieldFactory
 
     ab = GridworldAbstraction(grid, max(sizes))
@@ -198,7 +211,70 @@ def recompute_bench(
             else:
                 row_out.update(res)
             rows.append(row_out)
+            if on_row is not None:
+                on_row(row_out)
     return rows
+
+
+SPEC_LIBRARY = Path(__file__).resolve().parents[2] / "specs" / "gridworld"
+"""The spec library of the repository (``specs/gridworld``)."""
+
+
+def spec_bench(
+    spec_path: str | Path,
+    map_name: str = "ISR",
+    n: int = 4,
+    k: int = 3,
+    steps: int = 200,
+    seed: int = 0,
+    duration: int | None = None,
+) -> dict[str, Any]:
+    """Dynamic shielding with a spec file (``param N`` set to ``n``): the median step time
+    over the steps that built no shield, per agent, and the time of every synthesis of a
+    group shield (the product game with the carried automata) during the walk."""
+    from mbds_formal.envs.gridmap import load_map
+    from mbds_formal.ltl.spec import load_spec
+    from mbds_formal.shields.dynamic import DynamicShielding
+    from mbds_formal.shields.obligations import compile_spec
+
+    grid = load_map(map_name)
+    rng = np.random.default_rng(seed)
+    ab = GridworldAbstraction(grid, n)
+    t0 = time.perf_counter()
+    spec = compile_spec(load_spec(spec_path, params={"N": n}), ab)
+    compile_s = time.perf_counter() - t0
+    starts = list(grid.starts[:n]) if len(grid.starts) >= n else random_starts(grid, n, rng)
+    state = ab.state_of_cells(starts)
+    sh = DynamicShielding(ab, k, spec=spec, duration=duration)
+    build = sh.factory.build
+    synth: list[float] = []
+
+    def timed(*args: Any, **kw: Any):  # noqa: ANN202 - the factory's own result
+        before = sh.factory.synthesized
+        t = time.perf_counter()
+        out = build(*args, **kw)
+        if sh.factory.synthesized > before:
+            synth.append(time.perf_counter() - t)
+        return out
+
+    sh.factory.build = timed  # type: ignore[method-assign]
+    sh.reset(state)
+    _times, quiet, _ = _walk(sh, ab, state, steps, rng)
+    med = statistics.median(quiet) if quiet else float("nan")
+    return {
+        "spec": Path(spec_path).stem,
+        "agents": n,
+        "k": k,
+        "obligations": len(spec.obligations),
+        "with memory": len(spec.monitors()),
+        "compile s": compile_s,
+        "quiet steps": len(quiet),
+        "µs/agent": med * 1e6 / n,
+        "syntheses": len(synth),
+        "median synthesis ms": statistics.median(synth) * 1e3 if synth else float("nan"),
+        "max synthesis s": max(synth) if synth else float("nan"),
+        "merges": sh.merges,
+    }
 
 
 def _scaling_child(
@@ -258,23 +334,61 @@ def run_shield_bench(
     schemes: Sequence[str] = ("dynamic", "factored", "central"),
     query_agents: Sequence[int] = (4, 16),
     seed: int = 0,
+    specs: Sequence[str | Path] | None = None,
+    on_row: Callable[[str, dict[str, Any], int], None] | None = None,
 ) -> dict[str, list[dict[str, Any]]]:
-    """All three measurements: ``{"query": [..], "recompute": [..], "scaling": [..]}``."""
+    """All four measurements: ``{"query", "specs", "recompute", "scaling"}`` tables
+    (``specs``: spec files, default the library in ``specs/gridworld``).
+
+    ``on_row(table, row, total)`` is called as each row completes, ``total`` being the
+    number of rows of the whole run (progress only: the measurements are the same).
+    """
+    paths = sorted(SPEC_LIBRARY.glob("*.ltl")) if specs is None else list(specs)
+    total = len(query_agents) + len(paths) + len(ks) * len(group_sizes)
+    total += len(agents) * (len(schemes) + ("dynamic" in schemes))
+
+    def report(table: str, row: dict[str, Any]) -> dict[str, Any]:
+        if on_row is not None:
+            on_row(table, row, total)
+        return row
+
     grid = generated_map(size, seed=seed)
-    out: dict[str, list[dict[str, Any]]] = {"query": [], "recompute": [], "scaling": []}
+    out: dict[str, list[dict[str, Any]]] = {
+        "query": [],
+        "specs": [],
+        "recompute": [],
+        "scaling": [],
+    }
     for n in query_agents:
         res = _in_child(query_bench, (grid, n, k, 100, seed), timeout)
-        out["query"].append({"agents": n, "µs/step": res} if isinstance(res, str) else res)
-    out["recompute"] = recompute_bench(grid, ks, group_sizes, timeout / 2)
+        out["query"].append(
+            report("query", {"agents": n, "µs/step": res} if isinstance(res, str) else res)
+        )
+    for path in paths:
+        res = _in_child(spec_bench, (path, "ISR", 4, k, 200, seed), timeout * 4)
+        out["specs"].append(
+            report("specs", {"spec": Path(path).stem, "µs/agent": res})
+            if isinstance(res, str)
+            else report("specs", res)
+        )
+    out["recompute"] = recompute_bench(
+        grid, ks, group_sizes, timeout / 2, on_row=lambda r: report("recompute", r)
+    )
     for n in agents:
         for scheme in schemes:
             out["scaling"].append(
-                scaling_run(scheme, grid, n, k=k, steps=steps, seed=seed, timeout=timeout)
+                report(
+                    "scaling",
+                    scaling_run(scheme, grid, n, k=k, steps=steps, seed=seed, timeout=timeout),
+                )
             )
         if "dynamic" in schemes:
             out["scaling"].append(
-                scaling_run(
-                    "dynamic", grid, n, k=k, steps=steps, seed=seed, radius=2, timeout=timeout
+                report(
+                    "scaling",
+                    scaling_run(
+                        "dynamic", grid, n, k=k, steps=steps, seed=seed, radius=2, timeout=timeout
+                    ),
                 )
             )
     return out
@@ -311,6 +425,11 @@ def main(**kw: Any) -> str:
         f"{kw.get('seed', 0)}); random proposals; k = {kw.get('k', 3)}.\n\n"
         "### Query time (dynamic shielding, steady state)\n\n"
         + format_markdown(res["query"])
+        + "\n### Spec files (dynamic shielding on ISR, 4 agents, published starts, random "
+        "proposals, 200 steps, cache on)\n\n`µs/agent`: median step time over the steps "
+        "that built no shield, per agent; `syntheses`: group shields synthesized (the product "
+        "of the group's abstraction with the automata it carries).\n\n"
+        + format_markdown(res["specs"])
         + "\n### Group shield synthesis + first query (cache off)\n\n"
         + format_markdown(res["recompute"])
         + f"\n### Scaling (per run: a child process, timeout {timeout:g} s)\n\n"

@@ -1,19 +1,32 @@
-"""``mbds bench ltl|gr1``: benchmarks run side by side with their peers.
+"""``mbds bench ltl|gr1|shields``: benchmarks run side by side with their peers.
 
 ``ltl``: our LTL→safety-automaton translation against ltlf2dfa+MONA on the
-specs in ``specs/`` and generated families. ``gr1``: our GR(1) engine against
-omega 0.4.0 (and slugs when a ``slugs`` binary is on PATH) on a folder of
-``.slugsin`` instances. Each prints a Markdown table; ``--write FILE`` also
-replaces that benchmark's section in FILE (e.g. ``docs/benchmarks.md``).
+specs in ``specs/`` and generated families (needs the ``test`` extra and the
+``mona`` package). ``gr1``: our GR(1) engine against omega 0.4.0 (the
+``bench`` extra; and slugs when a ``slugs`` binary is on PATH) on a folder of
+``.slugsin`` instances; over the whole corpus it takes more than 30 minutes, so
+try ``--only`` and ``--timeout`` first. ``shields``: query, recompute and
+scaling of the three shielding schemes, about 9 minutes. Each prints a
+Markdown table, row by row for ``gr1`` and with a progress line on stderr for
+``gr1`` and ``shields``; Ctrl-C prints the rows finished so far.
+``--write FILE`` also replaces that benchmark's section in FILE (e.g.
+``docs/benchmarks.md``) when the run completes.
 """
 
 from __future__ import annotations
 
 import argparse
 import re
+import sys
+import time
 from pathlib import Path
 
-from mbds_formal.commands.common import write_output
+from mbds_formal.commands.common import (
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    write_output,
+)
 from mbds_formal.errors import MbdsError
 
 __all__ = ["add_parser", "run", "replace_section"]
@@ -22,43 +35,72 @@ __all__ = ["add_parser", "run", "replace_section"]
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "bench",
-        help="benchmarks side by side with peer tools",
-        description=__doc__.split("\n\n")[0],
+        help="benchmarks side by side with peer tools (ltl, gr1, shields)",
+        description=__doc__,
     )
     bsub = p.add_subparsers(dest="bench", metavar="WHAT", required=True, parser_class=type(p))
-    pl = bsub.add_parser("ltl", help="LTL translation vs ltlf2dfa+MONA")
-    pl.add_argument("--specs", default="specs", help="folder of spec files (default: specs)")
+    pl = bsub.add_parser(
+        "ltl",
+        help="LTL translation vs ltlf2dfa+MONA",
+        description="Our LTL to safety-automaton translation against ltlf2dfa+MONA on the "
+        "spec files and generated families (ltlf2dfa is in the test extra; MONA is the "
+        "Debian package mona).",
+    )
+    pl.add_argument("--specs", default="specs", help="folder of spec files")
     pl.add_argument("--no-mona", action="store_true", help="skip the ltlf2dfa+MONA column")
-    pl.add_argument("--max-n", type=int, default=12, help="largest N of the collision family")
+    pl.add_argument(
+        "--max-n", type=positive_int, default=12, help="largest N of the collision family"
+    )
     pl.add_argument(
         "--write", metavar="FILE", help="replace the LTL section of FILE with the table"
     )
-    pg = bsub.add_parser("gr1", help="GR(1) engine vs omega (and slugs)")
+    pg = bsub.add_parser(
+        "gr1",
+        help="GR(1) engine vs omega (and slugs)",
+        description="Our GR(1) engine against omega 0.4.0 (pip install -e '.[bench]') and, "
+        "when a slugs binary is on PATH, slugs, one subprocess per instance and tool. "
+        "Over the whole corpus (../shared/data/gr1) this takes more than 30 minutes: "
+        "start with --only and a smaller --timeout, e.g. --only 'genbuf_[0-9]$' --timeout 30.",
+    )
     pg.add_argument("dir", help="folder of .slugsin instances")
-    pg.add_argument("--only", help="regular expression the instance names must match")
-    pg.add_argument("--timeout", type=float, default=120.0, help="seconds per instance and tool")
-    pg.add_argument("--no-omega", action="store_true")
+    pg.add_argument("--only", metavar="REGEX", help="only the instances whose names match")
+    pg.add_argument(
+        "--timeout", type=positive_float, default=120.0, help="seconds per instance and tool"
+    )
+    pg.add_argument("--no-omega", action="store_true", help="skip the omega column")
     pg.add_argument(
         "--write", metavar="FILE", help="replace the GR(1) section of FILE with the table"
     )
-    ps = bsub.add_parser("shields", help="k-step shields: query, recompute, scaling per scheme")
-    ps.add_argument("--size", type=int, default=30, help="side of the generated map")
-    ps.add_argument(
-        "--agents", default="4,8,16,32,64", help="comma-separated agent counts of the scaling run"
+    ps = bsub.add_parser(
+        "shields",
+        help="k-step shields: query, recompute, scaling per scheme",
+        description="Query time, group shield synthesis and scaling of dynamic, factored and "
+        "centralized shielding on a generated map, each run in a child process under "
+        "--timeout. About 9 minutes with the defaults.",
     )
-    ps.add_argument("--k", type=int, default=3, help="look-ahead of the scaling run")
-    ps.add_argument("--steps", type=int, default=20, help="steps per scaling run")
-    ps.add_argument("--timeout", type=float, default=60.0, help="seconds per run")
-    ps.add_argument("--seed", type=int, default=0)
+    ps.add_argument("--size", type=positive_int, default=30, help="side of the generated map")
+    ps.add_argument(
+        "--agents",
+        default="4,8,16,32,64",
+        metavar="N,N,...",
+        help="comma-separated agent counts of the scaling run",
+    )
+    ps.add_argument("--k", type=positive_int, default=3, help="look-ahead of the scaling run")
+    ps.add_argument("--steps", type=positive_int, default=20, help="steps per scaling run")
+    ps.add_argument("--timeout", type=positive_float, default=60.0, help="seconds per run")
+    ps.add_argument("--seed", type=nonnegative_int, default=0, help="seed of map and walks")
     ps.add_argument("--write", metavar="FILE", help="replace the shields section of FILE")
     return p
 
 
 def _ints(text: str) -> tuple[int, ...]:
     try:
-        return tuple(int(x) for x in text.split(",") if x.strip())
+        out = tuple(int(x) for x in text.split(",") if x.strip())
     except ValueError:
-        raise MbdsError(f"--agents {text!r}: give comma-separated integers, e.g. 4,8,16") from None
+        out = ()
+    if not out or min(out) < 1:
+        raise MbdsError(f"--agents {text!r}: give comma-separated positive integers, e.g. 4,8,16")
+    return out
 
 
 def replace_section(path: str, title: str, body: str) -> None:
@@ -74,34 +116,115 @@ def replace_section(path: str, title: str, body: str) -> None:
     write_output(text, path)
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.bench == "ltl":
-        from mbds_formal.bench import ltl as bl
+class _Progress:
+    """One progress line on stderr, rewritten in place: rows done, of how many, elapsed."""
 
-        table = bl.main(specs=args.specs, mona=not args.no_mona, max_n=args.max_n)
-        title = "LTL to safety automata"
-    elif args.bench == "gr1":
-        from mbds_formal.bench import gr1 as bg
+    def __init__(self, what: str) -> None:
+        self.what = what
+        self.t0 = time.perf_counter()
+        self.tty = sys.stderr.isatty()
 
-        if not Path(args.dir).is_dir():
-            raise MbdsError(f"{args.dir}: not a folder of .slugsin files")
-        table = bg.main(args.dir, only=args.only, timeout=args.timeout, omega=not args.no_omega)
-        title = "GR(1) games"
-    elif args.bench == "shields":
-        from mbds_formal.bench import shields as bs
+    def show(self, done: int, total: int, label: str) -> None:
+        el = time.perf_counter() - self.t0
+        text = f"mbds: bench {self.what}: {done}/{total} done, {_clock(el)} elapsed; {label}"
+        if self.tty:
+            sys.stderr.write("\r\033[K" + text[:160] + ("\n" if done == total else ""))
+        else:
+            sys.stderr.write(text + "\n")
+        sys.stderr.flush()
 
-        table = bs.main(
-            size=args.size,
-            agents=_ints(args.agents),
-            k=args.k,
-            steps=args.steps,
-            timeout=args.timeout,
-            seed=args.seed,
+    def interrupted(self, done: int, total: int | None) -> None:
+        of = f" of {total}" if total else ""
+        sys.stderr.write(
+            ("\n" if self.tty else "")
+            + f"mbds: interrupted after {done}{of} rows ({_clock(time.perf_counter() - self.t0)}):"
+            " the table above is partial; nothing was written with --write\n"
         )
-        title = "Shields"
-    else:  # pragma: no cover - argparse enforces the choice
-        raise MbdsError(f"unknown benchmark {args.bench!r}")
+
+
+def _short(v: object) -> str:
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+def _clock(s: float) -> str:
+    m, sec = divmod(int(s), 60)
+    return f"{m}m{sec:02d}s" if m else f"{sec}s"
+
+
+def _gr1(args: argparse.Namespace) -> int:
+    from mbds_formal.bench import gr1 as bg
+
+    if not Path(args.dir).is_dir():
+        raise MbdsError(f"{args.dir}: not a folder of .slugsin files")
+    bar = _Progress("gr1")
+    rows: list[dict] = []
+    total = [0]
+    print(bg.GR1_HEADER, flush=True)
+
+    def on_row(row: dict, done: int, n: int) -> None:
+        rows.append(row)
+        total[0] = n
+        print(bg.format_gr1_row(row), flush=True)
+        bar.show(done, n, f"{row['instance']}: ours {row.get('ours_verdict')}")
+
+    try:
+        bg.run_gr1_bench(
+            args.dir, omega=not args.no_omega, timeout=args.timeout, only=args.only, on_row=on_row
+        )
+    except KeyboardInterrupt:
+        print("\n" + bg.format_gr1_footer(rows), flush=True)
+        bar.interrupted(len(rows), total[0])
+        return 130
+    print("\n" + bg.format_gr1_footer(rows) + "\n")
+    if args.write:
+        replace_section(args.write, "GR(1) games", bg.format_gr1_markdown(rows))
+    return 0
+
+
+def _shields(args: argparse.Namespace) -> int:
+    from mbds_formal.bench import shields as bs
+
+    bar = _Progress("shields")
+    partial: dict[str, list[dict]] = {}
+    total = [0]
+
+    def on_row(table: str, row: dict, n: int) -> None:
+        partial.setdefault(table, []).append(row)
+        total[0] = n
+        done = sum(len(v) for v in partial.values())
+        shown = ", ".join(f"{k} {_short(v)}" for k, v in list(row.items())[:4])
+        bar.show(done, n, f"{table}: {shown}")
+
+    kw = dict(
+        size=args.size,
+        agents=_ints(args.agents),
+        k=args.k,
+        steps=args.steps,
+        timeout=args.timeout,
+        seed=args.seed,
+    )
+    try:
+        report = bs.main(**kw, on_row=on_row)
+    except KeyboardInterrupt:
+        for table, rows in partial.items():
+            print(f"### {table} (partial)\n\n{bs.format_markdown(rows)}", flush=True)
+        bar.interrupted(sum(len(v) for v in partial.values()), total[0])
+        return 130
+    print(report)
+    if args.write:
+        replace_section(args.write, "Shields", report)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.bench == "gr1":
+        return _gr1(args)
+    if args.bench == "shields":
+        return _shields(args)
+    from mbds_formal.bench import ltl as bl
+
+    table = bl.main(specs=args.specs, mona=not args.no_mona, max_n=args.max_n)
     print(table)
     if args.write:
-        replace_section(args.write, title, table)
+        replace_section(args.write, "LTL to safety automata", table)
     return 0

@@ -1,26 +1,49 @@
 """``mbds check shield.json``: the independent closed-loop check of a shield file.
 
-Every stored Mealy machine is explored from its start over every proposal
-against the explicit gridworld successor function (no BDDs): an output that
-collides, swaps or enters an obstacle, a missing input, or an edge to the wrong
-state is a violation. For ``factored`` and ``dynamic`` files the scheme is then
-rebuilt from the file's configuration and searched closed-loop from the start
-(:func:`mbds_formal.shields.check.check_shielding`) for ``--depth`` steps
-(default: 2 with at most 3 agents, 1 otherwise). Exit 1 with a counterexample
-trace on a violation, 0 if there is none.
+1. Every stored Mealy machine is explored from its start over every proposal
+   against the explicit gridworld successor function and the explicit automata of
+   the file's spec (no BDDs): an output that collides, swaps or enters an obstacle,
+   an obligation whose automaton reaches its sink, a missing input, or an edge to
+   the wrong state is a violation.
+2. The scheme is then rebuilt from the file's configuration and its whole
+   reachable closed loop (abstraction state x automaton states x shield state) is
+   explored from the start against every joint proposal
+   (:func:`mbds_formal.shields.check.explore_closed_loop`); the verdict comes from
+   the explicit automata and the gridworld, never from the shield's game.
+   ``--depth`` bounds the search for large instances (the output says so), and
+   ``--max-states`` stops a search that grows too large.
+
+Exit 1 with a counterexample trace on a violation, 0 if there is none.
 """
 
 from __future__ import annotations
 
 import argparse
 
+from mbds_formal.commands.common import positive_int
+from mbds_formal.errors import FormatError
+
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = sub.add_parser("check", help="closed-loop check of a shield file", description=__doc__)
+    p = sub.add_parser(
+        "check",
+        help="exhaustive closed-loop check of a shield file",
+        description=__doc__,
+    )
     p.add_argument("file", help="shield file (.json or .npz)")
-    p.add_argument("--depth", type=int, help="closed-loop depth for factored/dynamic files")
+    p.add_argument(
+        "--depth",
+        type=positive_int,
+        help="explore at most this many closed-loop steps (default: the whole closed loop)",
+    )
+    p.add_argument(
+        "--max-states",
+        type=positive_int,
+        default=1_000_000,
+        help="give up past this many closed-loop states (default 1000000)",
+    )
     return p
 
 
@@ -30,11 +53,23 @@ def _cell(sf, c: int) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    import time
+
     from mbds_formal.envs.gridworld import GridworldAbstraction
     from mbds_formal.shields import files
-    from mbds_formal.shields.check import check_shielding
+    from mbds_formal.shields.check import explore_closed_loop
 
     sf = files.load(args.file)
+    if not sf.machines:
+        raise FormatError("the shield file has no machines: nothing to check", file=args.file)
+    covered = sorted({a for mm in sf.machines for a in mm.group})
+    if covered != list(range(sf.agents)):
+        missing = sorted(set(range(sf.agents)) - set(covered))
+        raise FormatError(
+            f"the machines cover agents {covered}, not every agent of 0..{sf.agents - 1} "
+            f"(missing {missing})",
+            file=args.file,
+        )
     for n, mm in enumerate(sf.machines):
         found = files.verify_machine(sf, mm)
         if found is not None:
@@ -47,17 +82,35 @@ def run(args: argparse.Namespace) -> int:
             return 1
     total = sum(len(m.states) for m in sf.machines)
     print(f"{len(sf.machines)} machine(s), {total} states: every proposal is answered safely")
-    if sf.scheme != "central":
-        depth = args.depth if args.depth is not None else (2 if sf.agents <= 3 else 1)
-        ab = GridworldAbstraction(sf.grid, sf.agents)
-        trace = check_shielding(files.build_scheme(sf, ab), ab, [ab.abstract(sf.start)], depth)
-        if trace is not None:
-            print(f"VIOLATION of the {sf.scheme} scheme within {depth} steps:")
-            for st in trace:
-                where = " ".join(_cell(sf, int(s[0])) for s in st.state)
-                move = "" if st.proposal is None else f"  proposed {list(st.proposal)}"
-                move += "" if st.executed is None else f" -> executed {list(st.executed)}"
-                print(f"  {where}{move}")
-            return 1
-        print(f"{sf.scheme} scheme: no violation within {depth} closed-loop steps")
+    ab = GridworldAbstraction(sf.grid, sf.agents)
+    spec = sf.compiled(ab)
+    t0 = time.perf_counter()
+    report = explore_closed_loop(
+        files.build_scheme(sf, ab),
+        ab,
+        [ab.abstract(sf.start)],
+        spec=spec,
+        depth=args.depth,
+        max_nodes=args.max_states,
+    )
+    dt = time.perf_counter() - t0
+    judged = "the gridworld" + ("" if spec is None else f" and {len(spec.obligations)} automata")
+    if report.trace is not None:
+        print(f"VIOLATION of the {sf.scheme} scheme ({report.violation}), judged by {judged}:")
+        for st in report.trace:
+            where = " ".join(_cell(sf, int(s[0])) for s in st.state)
+            move = "" if st.proposal is None else f"  proposed {list(st.proposal)}"
+            move += "" if st.executed is None else f" -> executed {list(st.executed)}"
+            print(f"  {where}{move}")
+        print(f"({report.explored} closed-loop states explored, {dt:.1f} s)")
+        return 1
+    scope = (
+        "the whole reachable closed loop"
+        if report.complete
+        else f"the closed loop within {args.depth} steps (not exhaustive: --depth)"
+    )
+    print(
+        f"{sf.scheme} scheme: no violation in {scope}: {report.explored} closed-loop states, "
+        f"{report.steps} shield steps, judged by {judged} ({dt:.1f} s)"
+    )
     return 0

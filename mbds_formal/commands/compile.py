@@ -96,7 +96,7 @@ def collect_jobs(args: argparse.Namespace) -> list[Job]:
         spec = load_spec(path)
         guarantees = spec.guarantees()
         if not guarantees:
-            raise SpecError(f"{path}: no guarantee to compile; add a 'guarantee' line", file=path)
+            raise SpecError("no guarantee to compile; add a 'guarantee' line", file=path)
         domains = spec.domains()
         if args.conj:
             jobs.append(Job(path, "conj", _conjoin([g.formula for g in guarantees]), domains))
@@ -111,9 +111,9 @@ def collect_jobs(args: argparse.Namespace) -> list[Job]:
 def read_automaton(path: str) -> SafetyAutomaton:
     """An automaton file (HOA v1, or our JSON when it starts with ``{``), minimised."""
     from mbds_formal.automata import from_json, minimize, read_hoa
+    from mbds_formal.fileio import read_text
 
-    with open(path, encoding="utf-8") as fh:
-        text = fh.read()
+    text = read_text(path, "an automaton file (HOA or JSON)")
     if text.lstrip().startswith("{"):
         return minimize(from_json(text, file=path))
     return minimize(read_hoa(text, file=path))

@@ -1,9 +1,10 @@
 """``mbds demo``: the toolkit end to end on the ISR gridworld with 4 agents, in about a minute.
 
 1. writes the safety spec of the map (no collision, no obstacle) as a spec file
-   and compiles each guarantee to a minimal safety automaton;
-2. builds the dynamic shields at the published starts and checks the closed loop
-   against every joint proposal for one step (:func:`mbds_formal.shields.check_shielding`);
+   and compiles each guarantee instance to a minimal safety automaton;
+2. builds the dynamic shields at the published starts, carrying those automata, and
+   checks the closed loop against every joint proposal for one step, judged by the
+   explicit automata (:func:`mbds_formal.shields.check_shielding`);
 3. trains CQ-learning with dynamic shielding (CQ+DS) and without (CQ), with the
    same seed and budget, and prints collisions during learning, steps to the
    goals and shield interventions;
@@ -17,37 +18,25 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["add_parser", "run", "map_spec_text"]
+from mbds_formal.commands.common import nonnegative_int, positive_int
+
+__all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "demo", help="spec -> shields -> shielded CQ-learning on ISR", description=__doc__
     )
-    p.add_argument("--map", default="ISR", help="map (default ISR)")
+    p.add_argument("--map", default="ISR", help="map")
+    p.add_argument("--episodes", type=positive_int, default=150, help="joint-learning episodes")
     p.add_argument(
-        "--episodes", type=int, default=150, help="joint-learning episodes (default 150)"
+        "--solo-episodes", type=positive_int, default=600, help="solo episodes per agent"
     )
-    p.add_argument("--solo-episodes", type=int, default=600, help="solo episodes per agent")
-    p.add_argument("--k", type=int, default=3, help="shield look-ahead (default 3)")
-    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
-    p.add_argument("-o", "--out", default="mbds-demo", help="output folder (default mbds-demo)")
+    p.add_argument("--k", type=positive_int, default=3, help="shield look-ahead")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed")
+    p.add_argument("-o", "--output", default="mbds-demo", help="output folder")
+    p.add_argument("--out", dest="output", help=argparse.SUPPRESS)  # the old spelling
     return p
-
-
-def map_spec_text(grid, n_agents: int) -> str:
-    """A spec file stating no collision and no obstacle for ``n_agents`` on ``grid``."""
-    obstacles = sorted(r * grid.cols + c for r, c in grid.obstacles)
-    lines = [
-        f"# {grid.name}: {grid.rows} x {grid.cols} cells, cell = row * {grid.cols} + col",
-        f"param N = {n_agents}",
-        f"output pos[N] : 0..{grid.rows * grid.cols - 1}",
-        "guarantee no_collision: forall i, j in 0..N-1, i < j: G pos[i] != pos[j]",
-    ]
-    if obstacles:
-        wall = " & ".join(f"pos[i] != {o}" for o in obstacles)
-        lines.append(f"guarantee no_obstacle: forall i in 0..N-1: G({wall})")
-    return "\n".join(lines) + "\n"
 
 
 def _say(text: str) -> None:
@@ -55,20 +44,18 @@ def _say(text: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mbds_formal.automata import translate
-    from mbds_formal.envs.gridmap import load_map
+    from mbds_formal.envs.gridmap import load_map, map_spec_text
     from mbds_formal.envs.gridworld import GridworldAbstraction
     from mbds_formal.errors import ExperimentError
-    from mbds_formal.ltl.ast import atoms
     from mbds_formal.ltl.spec import parse_spec
     from mbds_formal.marl.experiment import RunConfig, run_one, write_results
     from mbds_formal.shields import DynamicShielding, check_shielding
-    from mbds_formal.symbolic.care import care_set
+    from mbds_formal.shields.obligations import compile_spec
 
     if args.episodes < 1 or args.solo_episodes < 1 or args.k < 1:
         raise ExperimentError("--episodes, --solo-episodes and --k must be >= 1")
     t_all = time.perf_counter()
-    out = Path(args.out)
+    out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise ExperimentError(f"{out} exists and is not a folder: choose another --out")
     grid = load_map(args.map)
@@ -81,23 +68,27 @@ def run(args: argparse.Namespace) -> int:
     spec_path.write_text(text, encoding="utf-8")
     spec = parse_spec(text, file=str(spec_path))
     _say(f"[1/4] spec {spec_path}: {n} agents on {grid.name} ({len(grid.free_cells)} free cells)")
-    domains = spec.domains()
-    for g in spec.guarantees():
-        t = time.perf_counter()
-        aut = translate(g.formula, care=care_set(atoms(g.formula), domains))
-        _say(
-            f"      {g.name}: minimal safety automaton with {aut.num_states} state(s), "
-            f"{aut.num_edges} edge(s), {time.perf_counter() - t:.2f} s"
-        )
-
-    # 2. shields at the start, checked independently
     ab = GridworldAbstraction(grid, n)
+    t = time.perf_counter()
+    compiled = compile_spec(spec, ab)  # one minimal safety automaton per guarantee instance
+    for name in dict.fromkeys(o.guarantee for o in compiled.obligations):
+        mine = [o for o in compiled.obligations if o.guarantee == name]
+        sizes = sorted({o.automaton.num_states for o in mine})
+        implied = sum(o.implied for o in mine)
+        _say(
+            f"      {name}: {len(mine)} instance(s), minimal safety automata with "
+            f"{'/'.join(map(str, sizes))} state(s); {implied} implied by the gridworld's "
+            "own predicate"
+        )
+    _say(f"      compiled in {time.perf_counter() - t:.2f} s")
+
+    # 2. shields at the start, carrying those automata, checked independently
     start = ab.state_of_cells(grid.starts[:n])
     t = time.perf_counter()
-    shielding = DynamicShielding(ab, args.k)
+    shielding = DynamicShielding(ab, args.k, spec=compiled)
     shielding.reset(start)
     groups = [list(g) for g, _ in shielding.shield_set()]
-    trace = check_shielding(shielding, ab, [start], depth=1)
+    trace = check_shielding(shielding, ab, [start], depth=1, spec=compiled)
     _say(
         f"[2/4] dynamic shields (k={args.k}) at the start: groups {groups}; "
         f"closed loop over all {5**n} joint proposals: "

@@ -2,8 +2,12 @@
 
 Runs every (map, method, seed), prints a progress bar on stderr and the summary
 table on stdout, and writes ``episodes.csv``, ``results.json``, ``summary.md``
-and one figure per map (the paper's three panels) to ``--out``. See
+and one figure per map (the paper's three panels) to ``-o/--output``. See
 :mod:`mbds_formal.marl.experiment` for what is measured.
+
+The paper's experiment (4 maps, 4 methods, 5 seeds, 300 episodes) takes about 45
+minutes with ``--jobs 2``; the centralized shield (``cq+cs``) dominates it. The
+ETA appears once each method has finished a run.
 """
 
 from __future__ import annotations
@@ -12,19 +16,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from mbds_formal.commands.common import positive_int
 from mbds_formal.errors import ExperimentError
 
 __all__ = ["add_parser", "run"]
-
-
-def _positive(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{v} must be >= 1")
-    return v
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -33,27 +28,31 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("task", choices=("gridworld",), help="the experiment (gridworld)")
     p.add_argument(
-        "--map", default="ISR", help="comma-separated maps: ISR,MIT,Pentagon,SUNY or .map files"
+        "--map",
+        default="ISR",
+        help="comma-separated maps: ISR,MIT,Pentagon,SUNY (any case) or .map files",
     )
-    p.add_argument("--agents", type=_positive, default=4, help="number of agents (default 4)")
+    p.add_argument("--agents", type=positive_int, default=4, help="number of agents")
+    p.add_argument("--methods", default="cq,cq+fs,cq+ds,cq+cs", help="comma-separated methods")
+    p.add_argument("--seeds", type=positive_int, default=5, help="seeds 0..S-1")
+    p.add_argument("--episodes", type=positive_int, default=300, help="joint-learning episodes")
     p.add_argument(
-        "--methods", default="cq,cq+fs,cq+ds,cq+cs", help="comma-separated (default %(default)s)"
+        "--solo-episodes", type=positive_int, default=600, help="solo episodes per agent"
     )
-    p.add_argument("--seeds", type=_positive, default=5, help="seeds 0..S-1 (default 5)")
-    p.add_argument("--episodes", type=_positive, default=300, help="joint-learning episodes")
-    p.add_argument("--solo-episodes", type=_positive, default=600, help="solo episodes per agent")
-    p.add_argument("--max-steps", type=_positive, default=100, help="step limit per episode")
-    p.add_argument("--k", type=_positive, default=3, help="shield look-ahead (default 3)")
-    p.add_argument("--penalty", type=float, default=-10.0, help="shield penalty p (default -10)")
-    p.add_argument("--jobs", type=_positive, default=1, help="worker processes (default 1)")
-    p.add_argument("-o", "--out", default="results/gridworld", help="output folder")
+    p.add_argument("--max-steps", type=positive_int, default=100, help="step limit per episode")
+    p.add_argument("--k", type=positive_int, default=3, help="shield look-ahead")
+    p.add_argument("--penalty", type=float, default=-10.0, help="shield penalty p")
+    p.add_argument("--jobs", type=positive_int, default=1, help="worker processes")
+    p.add_argument("-o", "--output", default="results/gridworld", help="output folder")
+    p.add_argument("--out", dest="output", help=argparse.SUPPRESS)  # the old spelling
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
 def run(args: argparse.Namespace) -> int:
-    from mbds_formal.envs.gridmap import load_map
+    from mbds_formal.envs.gridmap import BUILTIN_MAPS, load_map
+    from mbds_formal.limits import MAX_AGENTS, MAX_K
     from mbds_formal.marl.experiment import (
         RunConfig,
         parse_methods,
@@ -67,11 +66,16 @@ def run(args: argparse.Namespace) -> int:
     maps = [m.strip() for m in args.map.split(",") if m.strip()]
     if not maps:
         raise ExperimentError("no map given: use e.g. --map ISR,MIT,Pentagon,SUNY")
-    for m in maps:
-        load_map(m)  # a bad map name or file fails now, before any run starts
-    out = Path(args.out)
+    for i, m in enumerate(maps):
+        grid = load_map(m)  # a bad map name or file fails now, before any run starts
+        if grid.name in BUILTIN_MAPS and m.lower() == grid.name.lower():
+            maps[i] = grid.name  # `isr` is ISR in the results
+    for flag, value, limit in (("--agents", args.agents, MAX_AGENTS), ("--k", args.k, MAX_K)):
+        if limit.exceeded(value):
+            raise ExperimentError(limit.message(f"{flag} {value}"), hint=limit.hint)
+    out = Path(args.output)
     if out.exists() and not out.is_dir():
-        raise ExperimentError(f"{out} exists and is not a folder: choose another --out")
+        raise ExperimentError(f"{out} exists and is not a folder: choose another -o/--output")
     configs = [
         RunConfig(
             map=m,

@@ -1,10 +1,17 @@
-"""``mbds inspect shield.json``: states, edges and interventions of a shield file."""
+"""``mbds inspect shield.json``: states, edges and interventions of a shield file.
+
+``-d/--dot`` writes one machine (``--machine``, default the first) as Graphviz
+DOT, as ``mbds compile -d`` does for automata: to ``-o/--output``, or to stdout
+instead of the summary. ``--dot OUT`` (the older form) writes it to OUT beside
+the summary.
+"""
 
 from __future__ import annotations
 
 import argparse
 
-from mbds_formal.commands.common import write_output
+from mbds_formal.commands.common import nonnegative_int, write_output
+from mbds_formal.errors import MbdsError
 
 __all__ = ["add_parser", "run"]
 
@@ -12,8 +19,16 @@ __all__ = ["add_parser", "run"]
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("inspect", help="summarize a shield file", description=__doc__)
     p.add_argument("file", help="shield file (.json or .npz)")
-    p.add_argument("-d", "--dot", metavar="OUT", help="also write the first machine as DOT")
-    p.add_argument("--machine", type=int, default=0, help="which machine --dot writes")
+    p.add_argument(
+        "-d",
+        "--dot",
+        nargs="?",
+        const="-",
+        metavar="OUT",
+        help="write a machine as Graphviz DOT (to -o, or stdout instead of the summary)",
+    )
+    p.add_argument("-o", "--output", metavar="OUT", help="the file --dot writes")
+    p.add_argument("--machine", type=nonnegative_int, default=0, help="which machine --dot writes")
     return p
 
 
@@ -21,9 +36,24 @@ def run(args: argparse.Namespace) -> int:
     from mbds_formal.errors import ShieldError
     from mbds_formal.shields import files
 
+    if args.output and args.dot is None:
+        raise MbdsError(f"-o {args.output}: nothing to write there without -d/--dot")
+    if args.output and args.dot not in (None, "-"):
+        raise MbdsError(f"--dot {args.dot} and -o {args.output}: give the DOT file once")
+    target = args.output or args.dot
     sf = files.load(args.file)
+    if args.dot is not None and not 0 <= args.machine < len(sf.machines):
+        raise ShieldError(f"no machine {args.machine}: the file has {len(sf.machines)}")
+    if target != "-":  # the summary, unless the DOT goes to stdout
+        _summary(args.file, sf)
+    if args.dot is not None:
+        write_output(files.to_dot(sf.machines[args.machine], sf.grid.cols), target)
+    return 0
+
+
+def _summary(path: str, sf) -> None:  # noqa: ANN001 - a ShieldFile
     print(
-        f"{args.file}: {sf.scheme} shield, map {sf.grid.name} ({sf.grid.rows}x{sf.grid.cols}), "
+        f"{path}: {sf.scheme} shield, map {sf.grid.name} ({sf.grid.rows}x{sf.grid.cols}), "
         f"{sf.agents} agents, k={sf.k}, terminal={sf.terminal}, spec={sf.spec}"
     )
     if sf.config:
@@ -36,8 +66,3 @@ def run(args: argparse.Namespace) -> int:
             f"{len(mm.edges)} edges, {changed} of {inputs} (state, proposal) pairs changed"
         )
         print("  per agent: " + ", ".join(f"{a}: {c}" for a, c in zip(mm.group, per, strict=True)))
-    if args.dot:
-        if not 0 <= args.machine < len(sf.machines):
-            raise ShieldError(f"no machine {args.machine}: the file has {len(sf.machines)}")
-        write_output(files.to_dot(sf.machines[args.machine], sf.grid.cols), args.dot)
-    return 0

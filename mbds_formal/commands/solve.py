@@ -15,7 +15,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from mbds_formal.commands.common import write_output
+from mbds_formal.commands.common import positive_int, write_output
+from mbds_formal.errors import MbdsError
 
 __all__ = ["add_parser", "run"]
 
@@ -32,7 +33,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:  # noqa: ANN001 - argpars
         choices=("json", "dot", "slugs-json"),
         help="write the explicit strategy in this format (to -o, default stdout)",
     )
-    p.add_argument("-o", "--output", metavar="OUT", help="output file for --strategy")
+    p.add_argument(
+        "-o", "--output", metavar="OUT", help="write the --strategy to OUT instead of stdout"
+    )
     p.add_argument(
         "--counter-strategy",
         action="store_true",
@@ -47,9 +50,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:  # noqa: ANN001 - argpars
     )
     p.add_argument(
         "--max-nodes",
-        type=int,
+        type=positive_int,
         default=100_000,
-        help="refuse to enumerate explicit strategies larger than this (default 100000)",
+        help="refuse to enumerate explicit strategies larger than this",
     )
     return p
 
@@ -67,6 +70,11 @@ def run(args: argparse.Namespace) -> int:
     )
     from mbds_formal.games.structured import read_structuredslugs
 
+    if args.output and not args.strategy:
+        raise MbdsError(
+            f"-o {args.output}: nothing to write there without --strategy "
+            "(give --strategy json, dot or slugs-json)"
+        )
     if str(args.file).endswith(".structuredslugs"):
         game = read_structuredslugs(args.file, args.backend, moore=args.moore)
     else:

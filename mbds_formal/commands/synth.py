@@ -14,8 +14,8 @@ The file stores the spec's text, so that ``mbds check`` rebuilds its automata.
 from __future__ import annotations
 
 import argparse
-import sys
 
+from mbds_formal.commands.common import positive_int
 from mbds_formal.envs.gridmap import load_map
 from mbds_formal.errors import ShieldError
 
@@ -36,8 +36,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("spec", metavar="SPEC", help="spec file, or 'builtin'")
     p.add_argument("--map", default="ISR", help="ISR, MIT, Pentagon, SUNY or a .map file")
-    p.add_argument("--agents", type=int, default=2, help="number of agents (default 2)")
-    p.add_argument("--k", type=int, default=3, help="look-ahead horizon (default 3)")
+    p.add_argument("--agents", type=positive_int, default=4, help="number of agents")
+    p.add_argument("--k", type=positive_int, default=3, help="look-ahead horizon")
     p.add_argument(
         "--scheme",
         choices=("central", "factored", "dynamic"),
@@ -46,13 +46,17 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--start", type=_cell, nargs="+", metavar="R,C", help="start cells")
     p.add_argument("--terminal", action="store_true", help="end the horizon in the invariant")
-    p.add_argument("--radius", type=int, help="dynamic: clustering distance (default 2k)")
+    p.add_argument(
+        "--radius", type=positive_int, help="dynamic: clustering distance (default 2k)"
+    )
     p.add_argument(
         "--duration",
-        type=int,
+        type=positive_int,
         help="steps a shield is used before it is recomputed (default k; 1: every step)",
     )
-    p.add_argument("--max-states", type=int, default=20_000, help="refuse larger machines")
+    p.add_argument(
+        "--max-states", type=positive_int, default=20_000, help="refuse larger machines"
+    )
     p.add_argument("-o", "--output", required=True, help="shield file (.json, or .npz)")
     return p
 
@@ -73,8 +77,12 @@ def _spec_for(path: str, agents: int):
 
 
 def run(args: argparse.Namespace) -> int:
+    from mbds_formal.limits import MAX_AGENTS, MAX_K
     from mbds_formal.shields import files
 
+    for flag, value, limit in (("--agents", args.agents, MAX_AGENTS), ("--k", args.k, MAX_K)):
+        if limit.exceeded(value):
+            raise ShieldError(limit.message(f"{flag} {value}"), hint=limit.hint)
     grid = load_map(args.map)
     start = args.start or list(grid.starts[: args.agents])
     if len(start) != args.agents:

@@ -24,7 +24,7 @@ from typing import TypeAlias
 
 from mbds_formal.errors import FormatError
 
-__all__ = ["Cell", "GridMap", "load_map", "parse_map", "BUILTIN_MAPS"]
+__all__ = ["Cell", "GridMap", "load_map", "parse_map", "map_spec_text", "BUILTIN_MAPS"]
 
 Cell: TypeAlias = tuple[int, int]
 """A ``(row, col)`` cell."""
@@ -182,16 +182,41 @@ def parse_map(text: str, file: str = "<map>") -> GridMap:
 def load_map(name_or_path: str | Path) -> GridMap:
     """A builtin map by name (``ISR``, ``MIT``, ``Pentagon``, ``SUNY``) or a ``.map`` file.
 
+    Builtin names are matched without regard to case (``isr`` is ``ISR``) when no
+    file of that name exists.
+
     Raises:
-        FormatError: the file is malformed, or the name is neither builtin nor a file.
+        FormatError: the file is malformed or not UTF-8 text, or the name is neither
+            builtin nor a file.
     """
+    from mbds_formal.fileio import read_text
+
     s = str(name_or_path)
+    p = Path(s)
+    if s not in BUILTIN_MAPS and not p.is_file():
+        s = next((b for b in BUILTIN_MAPS if b.lower() == s.lower()), s)
     if s in BUILTIN_MAPS:
         text = resources.files("mbds_formal.envs").joinpath("maps", f"{s}.map").read_text()
         return parse_map(text, file=f"{s}.map")
-    p = Path(s)
     if not p.is_file():
         raise FormatError(
-            f"no map {s!r}: give one of {', '.join(BUILTIN_MAPS)} or a path to a .map file"
+            f"no map {s!r}: give one of {', '.join(BUILTIN_MAPS)} (any case) "
+            "or a path to a .map file"
         )
-    return parse_map(p.read_text(encoding="utf-8"), file=s)
+    return parse_map(read_text(p, "a map file"), file=s)
+
+
+def map_spec_text(grid: GridMap, n_agents: int) -> str:
+    """A spec file stating no collision and no obstacle for ``n_agents`` on ``grid`` (the
+    built-in gridworld spec, ``specs/gridworld/collision.ltl`` for any map)."""
+    obstacles = sorted(r * grid.cols + c for r, c in grid.obstacles)
+    lines = [
+        f"# {grid.name}: {grid.rows} x {grid.cols} cells, cell = row * {grid.cols} + col",
+        f"param N = {n_agents}",
+        f"output pos[N] : 0..{grid.rows * grid.cols - 1}",
+        "guarantee no_collision: forall i, j in 0..N-1, i < j: G pos[i] != pos[j]",
+    ]
+    if obstacles:
+        wall = " & ".join(f"pos[i] != {o}" for o in obstacles)
+        lines.append(f"guarantee no_obstacle: forall i in 0..N-1: G({wall})")
+    return "\n".join(lines) + "\n"

@@ -33,7 +33,7 @@ import itertools
 import weakref
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from mbds_formal.envs.abstraction import (
     Group,
@@ -47,7 +47,7 @@ from mbds_formal.errors import ShieldError
 from mbds_formal.games.explicit import eval_formula
 from mbds_formal.ltl.ast import AP, Arith, Cmp, Formula, IntRange, UnOp, Var, subformulas
 from mbds_formal.symbolic.backend import BDDNode
-from mbds_formal.symbolic.context import StateBDD, SymbolicContext, Valuation
+from mbds_formal.symbolic.context import StateBDD, SymbolicContext, Valuation, Value
 
 __all__ = [
     "LocalGridAbstraction",
@@ -365,7 +365,7 @@ class LocalGridAbstraction:
         cells = [[self.global_cell(n, i) for i in range(len(self.cells[n]))] for n in agents]
         u = bdd.false
         for combo in itertools.product(*(range(len(cs)) for cs in cells)):
-            val = {v: cs[i] for v, cs, i in zip(names, cells, combo, strict=True)}
+            val: dict[str, Value] = {v: cs[i] for v, cs, i in zip(names, cells, combo, strict=True)}
             if eval_formula(atom, val):
                 cube = bdd.true
                 for n, i in zip(agents, combo, strict=True):
@@ -468,10 +468,14 @@ class GridLocalView:
     query_vars: tuple[str, ...]
     memory_estimate: int
     base: GridworldAbstraction
+    _seen: dict = field(default_factory=dict, compare=False, repr=False)
 
     def to_local(self, state: State) -> tuple[int, ...] | None:
         """The local positions of a global group state, or ``None`` if one is outside."""
-        out = []
+        hit = self._seen.get(state, False)
+        if hit is not False:
+            return hit
+        out: list[int] | None = []
         r0, c0 = self.position
         cols = self.base.grid.cols
         index = self.abstraction.index
@@ -479,9 +483,14 @@ class GridLocalView:
             r, c = divmod(int(s[0]), cols)
             p = index[n].get((r - r0, c - c0))
             if p is None:
-                return None
-            out.append(p)
-        return tuple(out)
+                out = None
+                break
+            out.append(p)  # type: ignore[union-attr]
+        local = None if out is None else tuple(out)
+        if len(self._seen) >= 4096:
+            self._seen.clear()
+        self._seen[state] = local
+        return local
 
 
 class GridLocalizer:
@@ -496,6 +505,7 @@ class GridLocalizer:
         self._reach: dict[int, dict[int, int]] = {}
         self._rel: dict[int, tuple[Offset, ...]] = {}
         self._keys: dict[tuple[int, ...], tuple] = {}
+        self._views: dict[tuple[Group, tuple[int, ...]], GridLocalView] = {}
 
     def reach(self, cell: int) -> dict[int, int]:
         hit = self._reach.get(cell)
@@ -534,6 +544,9 @@ class GridLocalizer:
     def view(self, group: Group, state: State) -> GridLocalView:
         """The local view of ``group`` at its global state ``state`` (one ``(cell,)`` each)."""
         cells = [int(s[0]) for s in state]
+        hit = self._views.get((group, tuple(cells)))
+        if hit is not None:
+            return hit
         base = self.base
         key = self.key(cells)
         anchors, rel = key
@@ -542,4 +555,8 @@ class GridLocalizer:
         anchor = tuple((local.index[i][a], 0) for i, a in enumerate(anchors))
         memory = _MEMORY_BY_SIZE[min(len(cells), len(_MEMORY_BY_SIZE)) - 1]
         qv = tuple(f"pos{n}" for n in range(len(cells)))
-        return GridLocalView(local, key, origin, anchor, qv, memory, base)
+        view = GridLocalView(local, key, origin, anchor, qv, memory, base)
+        if len(self._views) >= 1 << 14:
+            self._views.clear()
+        self._views[(group, tuple(cells))] = view
+        return view

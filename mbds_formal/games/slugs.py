@@ -19,6 +19,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from mbds_formal.errors import FormatError
+from mbds_formal.fileio import read_text
 from mbds_formal.games.arena import GR1Game, InitMode
 from mbds_formal.ltl.ast import BoolDomain
 from mbds_formal.symbolic.backend import BackendName, BDDNode
@@ -58,7 +59,7 @@ def read_slugsin(
         OSError: the file cannot be read.
     """
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path, "a .slugsin game file")
     return parse_slugsin(
         text, backend, filename=str(path), ctx=ctx, init=init, moore=moore, reorder=reorder
     )
@@ -137,6 +138,8 @@ def parse_slugsin(
             (inputs if section == "[INPUT]" else outputs).append(name)
         else:
             lines[section].append((lineno, raw))
+    if not inputs and not outputs:
+        raise FormatError(empty_game_message(lines), file=filename)
     ctx = ctx if ctx is not None else SymbolicContext(backend)
     for n in inputs:
         ctx.declare(n, BoolDomain(), "env")
@@ -149,6 +152,16 @@ def parse_slugsin(
     finally:
         if old is not None:
             ctx.bdd.configure(reordering=old)
+
+
+def empty_game_message(lines: dict[str, list]) -> str:
+    """The message for a game without variables, saying what the file held."""
+    read = [f"{len(v)} line(s) in {k}" for k, v in lines.items() if v]
+    what = "only " + ", ".join(read) if read else "nothing: the file is empty or only comments"
+    return (
+        f"not a game: no [INPUT] or [OUTPUT] variable is declared (read {what}); "
+        "the game would be trivially realizable"
+    )
 
 
 def _build(ctx, filename, inputs, outputs, ins, outs, lines, init, moore) -> GR1Game:  # noqa: ANN001

@@ -15,8 +15,10 @@ import re
 from pathlib import Path
 
 from mbds_formal.errors import FormatError, GameError
+from mbds_formal.fileio import read_text
 from mbds_formal.games.arena import GR1Game, InitMode
-from mbds_formal.games.slugs import SECTIONS, game_from_sections, source_name
+from mbds_formal.games.slugs import SECTIONS, empty_game_message, game_from_sections, source_name
+from mbds_formal.limits import MAX_INT
 from mbds_formal.ltl.ast import (
     AP,
     Arith,
@@ -49,7 +51,11 @@ def read_structuredslugs(
     """Read a ``.structuredslugs`` file (raises FormatError with ``file:line:col``)."""
     path = Path(path)
     return parse_structuredslugs(
-        path.read_text(encoding="utf-8"), backend, filename=str(path), init=init, moore=moore
+        read_text(path, "a .structuredslugs game file"),
+        backend,
+        filename=str(path),
+        init=init,
+        moore=moore,
     )
 
 
@@ -88,89 +94,130 @@ class _Parser:
     def pos(self, col: int) -> Pos:
         return Pos(self.lineno, col, self.filename)
 
+    # Operator precedence, loosest first: <-> (left), -> (right), |, ^, & (left), prefix !,
+    # comparisons (not chaining), + - (left). The loop keeps pending operators on a
+    # stack instead of recursing, so a line may nest as deep as it likes, and a
+    # parenthesis holds a formula or a term alike (``(x + 1) - y``), decided by use.
+    _BIN = {
+        "<->": (10, False),
+        "->": (20, True),
+        "|": (30, False),
+        "^": (40, False),
+        "&": (50, False),
+    }
+    _NOT_BP = 60
+    _CMP_BP = 70
+    _ADD_BP = 80
+
     def parse(self):  # noqa: ANN201
-        f = self.iff()
+        v, col = self.expr()
         if self.k < len(self.toks):
             raise self.err(f"unexpected {self.peek()!r}", self.col())
-        return f
+        return self.as_formula(v, col)
 
-    def _binary(self, ops: tuple[str, ...], sub, right: bool = False):  # noqa: ANN001, ANN202
-        lhs = sub()
-        while self.peek() in ops:
-            op, col = self.take()
-            rhs = self._binary(ops, sub, right) if right else sub()
-            lhs = BinOp({"^": "xor"}.get(op, op), lhs, rhs, self.pos(col))  # type: ignore[arg-type]
-            if right:
-                break
-        return lhs
+    def expr(self) -> tuple[object, int]:
+        """One expression and the column where it starts."""
+        frames: list[tuple] = []  # (kind, op, col, lhs, lhs col, outer bp)
+        bp = 0
+        while True:
+            while self.peek() in ("(", "!"):  # prefix: descend
+                tok, col = self.take()
+                frames.append(("paren" if tok == "(" else "not", tok, col, None, col, bp))
+                bp = 0 if tok == "(" else self._NOT_BP
+            left = self.primary()
+            while True:  # infix: ascend
+                frame = self.infix(left, bp)
+                if frame is not None:
+                    frames.append(frame)
+                    bp = self.rbp(frame)
+                    break
+                if not frames:
+                    return left
+                kind, op, col, lhs, lcol, bp = frames.pop()
+                left = self.finish(kind, op, col, lhs, lcol, left)
 
-    def iff(self):  # noqa: ANN201
-        return self._binary(("<->",), self.imp)
+    def rbp(self, frame: tuple) -> int:
+        kind, op = frame[0], frame[1]
+        if kind == "bin":
+            power, right = self._BIN[op]
+            return power if right else power + 1
+        return self._CMP_BP + 1 if kind == "cmp" else self._ADD_BP + 1
 
-    def imp(self):  # noqa: ANN201
-        return self._binary(("->",), self.disj, right=True)
+    def infix(self, left: tuple[object, int], min_bp: int) -> tuple | None:
+        tok = self.peek()
+        if tok in self._BIN:
+            kind, power = "bin", self._BIN[tok][0]
+        elif tok in ("=", "!=", "<", "<=", ">", ">="):
+            kind, power = "cmp", self._CMP_BP
+        elif tok in ("+", "-"):
+            kind, power = "arith", self._ADD_BP
+        else:
+            return None
+        if power < min_bp:
+            return None
+        op, col = self.take()
+        return (kind, op, col, left[0], left[1], min_bp)
 
-    def disj(self):  # noqa: ANN201
-        return self._binary(("|",), self.xor)
-
-    def xor(self):  # noqa: ANN201
-        return self._binary(("^",), self.conj)
-
-    def conj(self):  # noqa: ANN201
-        return self._binary(("&",), self.unary)
-
-    def unary(self):  # noqa: ANN201
-        if self.peek() == "!":
-            _, col = self.take()
-            return Not(self.unary(), self.pos(col))
-        return self.cmp()
-
-    def cmp(self):  # noqa: ANN201
-        col = self.col()
-        lhs = self.term()
-        if self.peek() in ("=", "!=", "<", "<=", ">", ">="):
-            op, ocol = self.take()
-            rhs = self.term()
-            return Cmp(op, lhs, rhs, self.pos(ocol))  # type: ignore[arg-type]
-        if isinstance(lhs, Var):
-            return AP(lhs.name, lhs.pos)
-        if isinstance(lhs, Int) and lhs.value in (0, 1):
-            return Const(bool(lhs.value), lhs.pos)
-        if isinstance(lhs, Const | BinOp | Not | Cmp | AP):
-            return lhs
-        raise self.err("expected a formula, found an arithmetic term", col)
-
-    def term(self):  # noqa: ANN201
-        lhs = self.atom()
-        while self.peek() in ("+", "-"):
-            op, col = self.take()
-            lhs = Arith(op, lhs, self.atom(), self.pos(col))  # type: ignore[arg-type]
-        return lhs
-
-    def atom(self):  # noqa: ANN201
-        tok, col = self.take()
-        if tok == "(":
-            save = self.k
-            try:  # a parenthesised arithmetic term, as in (x + 1) - y
-                t = self.term()
-                if self.peek() == ")" and isinstance(t, Arith):
-                    self.take()
-                    return t
-            except FormatError:
-                pass
-            self.k = save
-            f = self.iff()
+    def finish(self, kind, op, col, lhs, lcol, right):  # noqa: ANN001, ANN201
+        v, vcol = right
+        if kind == "paren":
             if self.peek() != ")":
+                if isinstance(v, Arith | Int | Var) and not self.is_formula(v):
+                    self.as_formula(v, vcol)  # `(x + 1` at the end: what is wrong is the term
                 raise self.err("missing ')'", self.col())
             self.take()
-            return f
+            return (v, col)
+        if kind == "not":
+            return (Not(self.as_formula(v, vcol), self.pos(col)), col)
+        if kind == "bin":
+            a, b = self.as_formula(lhs, lcol), self.as_formula(v, vcol)
+            return (BinOp({"^": "xor"}.get(op, op), a, b, self.pos(col)), lcol)
+        if kind == "cmp":
+            nxt = self.peek()
+            if nxt in ("=", "!=", "<", "<=", ">", ">="):
+                raise self.err(f"unexpected {nxt!r}", self.col())
+            a, b = self.as_term(lhs, lcol), self.as_term(v, vcol)
+            return (Cmp(op, a, b, self.pos(col)), lcol)
+        a, b = self.as_term(lhs, lcol), self.as_term(v, vcol)
+        return (Arith(op, a, b, self.pos(col)), lcol)
+
+    @staticmethod
+    def is_formula(v: object) -> bool:
+        return isinstance(v, Const | BinOp | Not | Cmp | AP) or (
+            isinstance(v, Int) and v.value in (0, 1)
+        )
+
+    def as_formula(self, v: object, col: int):  # noqa: ANN201
+        if isinstance(v, Var):
+            return AP(v.name, v.pos)
+        if isinstance(v, Int) and v.value in (0, 1):
+            return Const(bool(v.value), v.pos)
+        if isinstance(v, Const | BinOp | Not | Cmp | AP):
+            return v
+        raise self.err("expected a formula, found an arithmetic term", col)
+
+    def as_term(self, v: object, col: int):  # noqa: ANN201
+        if isinstance(v, Var | Int | Arith):
+            return v
+        raise self.err("expected a term (a variable or a number), found a formula", col)
+
+    def primary(self) -> tuple[object, int]:
+        tok, col = self.take()
         if tok.isdigit():
-            return Int(int(tok), self.pos(col))
+            return (Int(_int(tok, self.err, col), self.pos(col)), col)
         if tok in ("TRUE", "FALSE"):
-            return Const(tok == "TRUE", self.pos(col))
+            return (Const(tok == "TRUE", self.pos(col)), col)
         if tok[0].isalpha() or tok[0] == "_":
-            return Var(tok, self.pos(col))
+            return (Var(tok, self.pos(col)), col)
         raise self.err(f"unexpected {tok!r}", col)
+
+
+def _int(text: str, err, col: int) -> int:  # noqa: ANN001
+    """A decimal integer of a game file, at most 64-bit."""
+    digits = text.lstrip("-")
+    if len(digits) > 19 or int(digits) > MAX_INT:
+        raise err(f"integer {text[:30]} is too large: integers are 64-bit", col)
+    return int(text)
 
 
 def parse_structuredslugs(
@@ -209,7 +256,10 @@ def parse_structuredslugs(
             if not m:
                 raise err(f"bad declaration {line!r} (expected name or name:lo...hi)")
             name, lo, hi = m.groups()
-            dom = BoolDomain() if lo is None else IntRange(int(lo), int(hi))
+            if lo is None:
+                dom: BoolDomain | IntRange = BoolDomain()
+            else:
+                dom = IntRange(_int(lo, err, m.start(2) + col), _int(hi, err, m.start(3) + col))
             owner = "env" if section == "[INPUT]" else "sys"
             try:
                 ctx.declare(name, dom, owner)  # type: ignore[arg-type]
@@ -231,6 +281,8 @@ def parse_structuredslugs(
         out[section].append(u)
         if section == "[SYS_LIVENESS]":
             names.append(source_name(filename, lineno, raw))
+    if not env and not sys_:
+        raise FormatError(empty_game_message(out), file=filename)
     try:
         return game_from_sections(ctx, env, sys_, out, moore=moore, init=init, goal_names=names)
     except GameError as e:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Literal, TypeAlias
 
 from mbds_formal.errors import NotSafetyError
-from mbds_formal.ltl.ast import AP, BinOp, Bounded, Cmp, Const, Formula, Not, UnOp, atoms
+from mbds_formal.ltl.ast import AP, BinOp, Bounded, Cmp, Const, Formula, Not, UnOp, atoms, fold
 from mbds_formal.ltl.printer import to_string
 
 __all__ = [
@@ -51,50 +51,73 @@ def nnf(f: Formula) -> Formula:
     return _nnf(f, False)
 
 
-def _nnf(f: Formula, neg: bool) -> Formula:
+_Item = tuple[Formula, bool]  # a sub-formula and whether it is negated
+
+
+def _nnf_children(item: _Item) -> list[_Item]:
+    f, neg = item
+    if isinstance(f, Not):
+        return [(f.arg, not neg)]
+    if isinstance(f, UnOp | Bounded):
+        return [(f.arg, neg)]
+    if isinstance(f, BinOp):
+        a, b = f.lhs, f.rhs
+        if f.op == "->":
+            return [(a, not neg), (b, neg)]
+        if f.op in ("<->", "xor"):
+            if (f.op == "<->") != neg:  # (a & b) | (!a & !b)
+                return [(a, False), (b, False), (a, True), (b, True)]
+            return [(a, False), (b, True), (a, True), (b, False)]  # (a & !b) | (!a & b)
+        return [(a, neg), (b, neg)]
+    return []
+
+
+def _nnf_combine(item: _Item, args: list[Formula]) -> Formula:
+    f, neg = item
     p = f.pos
     if isinstance(f, Const):
         return Const(f.value != neg, pos=p)
     if isinstance(f, AP | Cmp):
         return Not(f, pos=p) if neg else f
     if isinstance(f, Not):
-        return _nnf(f.arg, not neg)
+        return args[0]
     if isinstance(f, UnOp):
         if f.op in ("X", "X[!]"):
-            return UnOp("X" if neg else f.op, _nnf(f.arg, neg), pos=p)
+            return UnOp("X" if neg else f.op, args[0], pos=p)
         uop = f.op if not neg else ("G" if f.op == "F" else "F")
-        return UnOp(uop, _nnf(f.arg, neg), pos=p)  # type: ignore[arg-type]
+        return UnOp(uop, args[0], pos=p)  # type: ignore[arg-type]
     if isinstance(f, Bounded):
         bop = f.op if not neg or f.op == "X" else ("G" if f.op == "F" else "F")
-        return Bounded(bop, f.lo, f.hi, _nnf(f.arg, neg), pos=p)  # type: ignore[arg-type]
+        return Bounded(bop, f.lo, f.hi, args[0], pos=p)  # type: ignore[arg-type]
     assert isinstance(f, BinOp), f
-    a, b, op = f.lhs, f.rhs, f.op
+    op = f.op
     if op == "->":
         # a -> b == !a | b ; !(a -> b) == a & !b
-        return BinOp("&" if neg else "|", _nnf(a, not neg), _nnf(b, neg), pos=p)
+        return BinOp("&" if neg else "|", args[0], args[1], pos=p)
     if op in ("<->", "xor"):
-        equiv = (op == "<->") != neg
-        if equiv:  # (a & b) | (!a & !b)
-            return BinOp(
-                "|",
-                BinOp("&", _nnf(a, False), _nnf(b, False), pos=p),
-                BinOp("&", _nnf(a, True), _nnf(b, True), pos=p),
-                pos=p,
-            )
-        return BinOp(  # (a & !b) | (!a & b)
-            "|",
-            BinOp("&", _nnf(a, False), _nnf(b, True), pos=p),
-            BinOp("&", _nnf(a, True), _nnf(b, False), pos=p),
-            pos=p,
+        return BinOp(
+            "|", BinOp("&", args[0], args[1], pos=p), BinOp("&", args[2], args[3], pos=p), pos=p
         )
-    return BinOp(_DUAL[op] if neg else op, _nnf(a, neg), _nnf(b, neg), pos=p)  # type: ignore[arg-type]
+    return BinOp(_DUAL[op] if neg else op, args[0], args[1], pos=p)  # type: ignore[arg-type]
+
+
+def _nnf(f: Formula, neg: bool) -> Formula:
+    # memoised by the identity of the sub-formula, so that the two copies of each side
+    # of a `<->` are not walked again (nested `<->` would be exponential otherwise);
+    # distinct occurrences stay distinct nodes, which error positions rely on
+    memo: dict = {}
+    return fold((f, neg), _nnf_children, _nnf_combine, memo=memo, key=lambda it: (id(it[0]), it[1]))
 
 
 def _first_bad(g: Formula, bad_unary: set[str], bad_binary: set[str]) -> Formula | None:
     """The first offending node of an NNF formula, pre-order, left to right."""
     stack = [g]
+    seen: set[int] = set()  # the NNF shares the two copies of each side of a `<->`
     while stack:
         h = stack.pop()
+        if id(h) in seen:
+            continue
+        seen.add(id(h))
         if isinstance(h, UnOp):
             if h.op in bad_unary:
                 return h
@@ -167,8 +190,12 @@ def _occurs(f: Formula, g: Formula) -> bool:
 def _is_under(root: Formula, target: Formula, op: str) -> bool:
     """Whether ``target`` (by identity) sits under a unary ``op`` in ``root``."""
     stack: list[tuple[Formula, bool]] = [(root, False)]
+    seen: set[tuple[int, bool]] = set()
     while stack:
         h, under = stack.pop()
+        if (id(h), under) in seen:
+            continue
+        seen.add((id(h), under))
         if h is target:
             return under
         if isinstance(h, UnOp | Bounded):
@@ -186,30 +213,40 @@ def _is_under(root: Formula, target: Formula, op: str) -> bool:
 
 def is_state_formula(f: Formula) -> bool:
     """No temporal operator (only atoms, constants and boolean connectives)."""
-    if isinstance(f, Const | AP | Cmp):
-        return True
-    if isinstance(f, Not):
-        return is_state_formula(f.arg)
-    if isinstance(f, BinOp):
-        return f.op in ("&", "|", "->", "<->", "xor") and all(
-            is_state_formula(x) for x in (f.lhs, f.rhs)
-        )
-    return False
+    stack = [f]
+    while stack:
+        g = stack.pop()
+        if isinstance(g, Const | AP | Cmp):
+            continue
+        if isinstance(g, Not):
+            stack.append(g.arg)
+        elif isinstance(g, BinOp) and g.op in ("&", "|", "->", "<->", "xor"):
+            stack += (g.rhs, g.lhs)
+        else:
+            return False
+    return True
 
 
 def _one_step(f: Formula) -> bool:
     """Boolean combination of state formulas and ``X`` of state formulas."""
-    if is_state_formula(f):
-        return True
-    if isinstance(f, UnOp) and f.op == "X":
-        return is_state_formula(f.arg)
-    if isinstance(f, Bounded) and f.op == "X" and f.lo <= 1:
-        return is_state_formula(f.arg)
-    if isinstance(f, Not):
-        return _one_step(f.arg)
-    if isinstance(f, BinOp) and f.op in ("&", "|", "->", "<->", "xor"):
-        return _one_step(f.lhs) and _one_step(f.rhs)
-    return False
+    stack = [f]
+    while stack:
+        g = stack.pop()
+        if isinstance(g, Const | AP | Cmp):
+            continue
+        if isinstance(g, UnOp) and g.op == "X":
+            if not is_state_formula(g.arg):
+                return False
+        elif isinstance(g, Bounded) and g.op == "X" and g.lo <= 1:
+            if not is_state_formula(g.arg):
+                return False
+        elif isinstance(g, Not):
+            stack.append(g.arg)
+        elif isinstance(g, BinOp) and g.op in ("&", "|", "->", "<->", "xor"):
+            stack += (g.rhs, g.lhs)
+        else:
+            return False
+    return True
 
 
 def gr1_kind(f: Formula) -> GR1Kind | None:
@@ -253,16 +290,33 @@ def conjuncts(f: Formula) -> list[Formula]:
 # ---------------------------------------------------------- classification
 
 
+def _kids(f: Formula) -> list[Formula]:
+    if isinstance(f, Not | UnOp | Bounded):
+        return [f.arg]
+    if isinstance(f, BinOp):
+        return [f.lhs, f.rhs]
+    return []
+
+
+def _temporal_depth(f: Formula, args: list[int]) -> int:
+    if isinstance(f, UnOp | Bounded):
+        return 1 + args[0]
+    if isinstance(f, BinOp):
+        return max(args) + (1 if f.op in ("U", "W", "R", "M") else 0)
+    return args[0] if args else 0
+
+
 def temporal_depth(f: Formula) -> int:
     """Nesting depth of temporal operators (each ``X F G U W R M``, bounded form counts 1)."""
-    if isinstance(f, Const | AP | Cmp):
-        return 0
-    if isinstance(f, Not):
-        return temporal_depth(f.arg)
-    if isinstance(f, UnOp | Bounded):
-        return 1 + temporal_depth(f.arg)
-    d = max(temporal_depth(f.lhs), temporal_depth(f.rhs))
-    return d + 1 if f.op in ("U", "W", "R", "M") else d
+    return fold(f, _kids, _temporal_depth)
+
+
+def _next_depth(f: Formula, args: list[int]) -> int:
+    if isinstance(f, UnOp):
+        return args[0] + (1 if f.op in ("X", "X[!]") else 0)
+    if isinstance(f, Bounded):
+        return args[0] + f.hi
+    return max(args) if args else 0
 
 
 def next_depth(f: Formula) -> int:
@@ -270,15 +324,7 @@ def next_depth(f: Formula) -> int:
 
     ``X`` counts 1; ``X[n]``, ``F[a..b]`` and ``G[a..b]`` count their upper bound.
     """
-    if isinstance(f, Const | AP | Cmp):
-        return 0
-    if isinstance(f, Not):
-        return next_depth(f.arg)
-    if isinstance(f, UnOp):
-        return next_depth(f.arg) + (1 if f.op in ("X", "X[!]") else 0)
-    if isinstance(f, Bounded):
-        return next_depth(f.arg) + f.hi
-    return max(next_depth(f.lhs), next_depth(f.rhs))
+    return fold(f, _kids, _next_depth)
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ from collections.abc import Collection
 from dataclasses import dataclass
 
 from mbds_formal.errors import SpecError
+from mbds_formal.limits import MAX_INT
 
 __all__ = ["Token", "tokenize", "IDENT_RE"]
 
@@ -168,7 +169,16 @@ def tokenize(
             continue
         m = _NUM_RE.match(text, i)
         if m:
-            add("num", int(m.group()), m.group(), i)
+            digits = m.group()
+            if len(digits) > 19 or int(digits) > MAX_INT:
+                ln, col = pos_of(i)
+                shown = digits if len(digits) <= 30 else f"{digits[:12]}...({len(digits)} digits)"
+                raise src.error(
+                    f"integer {shown} is too large: integers are 64-bit (at most 2**63 - 1)",
+                    ln,
+                    col,
+                )
+            add("num", int(digits), digits, i)
             i = m.end()
             expect_operand = False
             continue

@@ -33,9 +33,10 @@ identifiers cannot start with ``.`` nor contain ``..`` (quote such names);
 from __future__ import annotations
 
 import difflib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
+from mbds_formal import limits
 from mbds_formal.errors import SpecError
 from mbds_formal.ltl.ast import (
     AP,
@@ -255,50 +256,137 @@ class FormulaParser:
         )
 
     # ------------------------------------------------------------ pratt loop
+    # The loop keeps its pending operators on an explicit stack instead of recursing,
+    # so that nesting depth (``((((a))))``, ``X X X ... a``, ``a U b U ... U z``) is
+    # not limited by Python's recursion limit. A frame is (kind, token, outer
+    # binding power, data): what to build once its operand is parsed.
     def expr(self, min_bp: int) -> object:
-        left = self.nud()
+        frames: list[tuple[str, Token, int, object]] = []
+        bp = min_bp
         while True:
-            t = self.peek()
-            if t.kind != "op":
-                return left
-            op = t.value
-            if op in _BIN:
-                bp, right = _BIN[op]
-                if bp < min_bp:
+            # descend through prefix operators and '(' to a primary
+            while True:
+                frame = self.prefix(bp)
+                if frame is None:
+                    break
+                frames.append(frame[:4])
+                bp = frame[4]
+            left = self.primary()
+            # ascend: infix operators (each pushes a frame for its right operand) and
+            # completed frames
+            while True:
+                frame = self.infix(left, bp)
+                if frame is not None:
+                    frames.append(frame[:4])
+                    bp = frame[4]
+                    break
+                if not frames:
                     return left
-                self.next()
-                rhs = self.operand(bp if right else bp + 1, t)
-                left = BinOp(op, self.as_formula(left), self.as_formula(rhs), pos=self.pos(t))  # type: ignore[arg-type]
-            elif op in _CMPS:
-                if _CMP_BP < min_bp:
-                    return left
-                self.next()
-                rhs = self.operand(_CMP_BP + 1, t)
-                left = self.make_cmp(op, left, rhs, t)
-                n = self.peek()
-                if n.kind == "op" and n.value in _CMPS:
-                    raise self.err(
-                        f"comparisons do not chain: unexpected '{n.text}'",
-                        n,
-                        hint="write x < y & y < z",
-                    )
-            elif op in ("+", "-"):
-                if _ADD_BP < min_bp:
-                    return left
-                self.next()
-                rhs = self.operand(_ADD_BP + 1, t)
-                left = self.make_arith(op, left, rhs, t)
-            elif op == "*":
-                if _MUL_BP < min_bp:
-                    return left
-                self.next()
-                rhs = self.operand(_MUL_BP + 1, t)
-                a, b = self.const_int(left, "'*'"), self.const_int(rhs, "'*'")
-                left = self.int_value(a * b, self.pos(t))
-            else:
-                return left
+                kind, t, bp, data = frames.pop()
+                left = self.finish(kind, t, data, left)
 
-    def operand(self, min_bp: int, op: Token) -> object:
+    def prefix(self, bp: int) -> tuple[str, Token, int, object, int] | None:
+        """Consume a prefix operator or '(': (kind, token, bp, data, operand bp), or None."""
+        t = self.peek()
+        if t.kind != "op":
+            return None
+        op = t.value
+        if op == "(":
+            self.next()
+            if self.at(")"):
+                raise self.err("empty parentheses '()'", t)
+            return ("paren", t, bp, None, 0)
+        if op == "!":
+            self.next()
+            self.check_operand(t)
+            return ("not", t, bp, None, _PREFIX_BP)
+        if op in ("X", "F", "G"):
+            self.next()
+            data: object = op
+            if self.at("[") and t.text in ("X", "F", "G"):
+                data = self.bounded_head(t)
+            self.check_operand(t)
+            return ("unary", t, bp, data, _PREFIX_BP)
+        if op == "-":
+            self.next()
+            self.check_operand(t)
+            return ("neg", t, bp, None, _NEG_BP)
+        return None
+
+    def infix(self, left: object, min_bp: int) -> tuple[str, Token, int, object, int] | None:
+        """Consume an infix operator binding at ``min_bp`` or tighter: its frame, or None."""
+        t = self.peek()
+        if t.kind != "op":
+            return None
+        op = t.value
+        if op in _BIN:
+            bp, right = _BIN[op]
+            kind, rbp = "bin", (bp if right else bp + 1)
+        elif op in _CMPS:
+            bp, kind, rbp = _CMP_BP, "cmp", _CMP_BP + 1
+        elif op in ("+", "-"):
+            bp, kind, rbp = _ADD_BP, "arith", _ADD_BP + 1
+        elif op == "*":
+            bp, kind, rbp = _MUL_BP, "mul", _MUL_BP + 1
+        else:
+            return None
+        if bp < min_bp:
+            return None
+        self.next()
+        self.check_operand(t)
+        return (kind, t, min_bp, left, rbp)
+
+    def finish(self, kind: str, t: Token, data: object, v: object) -> object:
+        """The value of a frame whose operand ``v`` is parsed."""
+        if kind == "paren":
+            c = self.peek()
+            if c.kind == "op" and c.value == ")":
+                self.next()
+                return v
+            if c.kind == "eof":
+                raise self.err(
+                    f"unbalanced parenthesis: '(' opened at {t.line}:{t.col} is never closed",
+                    t,
+                    hint="add the missing ')'",
+                )
+            if c.kind == "op" and c.value in ("]", "}"):
+                raise self.err(
+                    f"mismatched '{c.text}': '(' opened at {t.line}:{t.col} is still open", c
+                )
+            raise self.unexpected_after_operand(c)
+        if kind == "not":
+            return Not(self.as_formula(v), pos=self.pos(t))
+        if kind == "unary":
+            arg = self.as_formula(v)
+            if isinstance(data, tuple):  # ("X[!]",) or (op, lo, hi) of a bounded form
+                if data[0] == "X[!]":
+                    return UnOp("X[!]", arg, pos=self.pos(t))
+                return Bounded(data[0], data[1], data[2], arg, pos=self.pos(t))
+            return UnOp(data, arg, pos=self.pos(t))  # type: ignore[arg-type]
+        if kind == "neg":
+            if isinstance(v, _Lit):
+                return _Lit(-v.value, self.pos(t))
+            return self.make_arith("-", _Lit(0, self.pos(t)), v, t)
+        if kind == "bin":
+            return BinOp(t.value, self.as_formula(data), self.as_formula(v), pos=self.pos(t))  # type: ignore[arg-type]
+        if kind == "cmp":
+            out = self.make_cmp(t.value, data, v, t)  # type: ignore[arg-type]
+            n = self.peek()
+            if n.kind == "op" and n.value in _CMPS:
+                raise self.err(
+                    f"comparisons do not chain: unexpected '{n.text}'",
+                    n,
+                    hint="write x < y & y < z",
+                )
+            return out
+        if kind == "arith":
+            return self.make_arith(t.value, data, v, t)  # type: ignore[arg-type]
+        assert kind == "mul", kind
+        a, b = self.const_int(data, "'*'"), self.const_int(v, "'*'")
+        return self.int_value(a * b, self.pos(t))
+
+    def check_operand(self, op: Token) -> None:
+        """Refuse a missing operand right after the operator ``op``."""
         t = self.peek()
         if t.kind == "eof" or (t.kind == "op" and t.value == ")"):
             raise self.err(
@@ -306,9 +394,9 @@ class FormulaParser:
                 op,
                 hint=f"write a formula after '{op.text}'",
             )
-        return self.expr(min_bp)
 
-    def nud(self) -> object:
+    def primary(self) -> object:
+        """A primary: a number, a name, a string, true/false (no prefix operator, no '(')."""
         t = self.peek()
         if t.kind == "num":
             self.next()
@@ -327,43 +415,9 @@ class FormulaParser:
                 prev,
             )
         op = t.value
-        if op == "(":
-            self.next()
-            if self.at(")"):
-                raise self.err("empty parentheses '()'", t)
-            v = self.expr(0)
-            c = self.peek()
-            if c.kind == "op" and c.value == ")":
-                self.next()
-                return v
-            if c.kind == "eof":
-                raise self.err(
-                    f"unbalanced parenthesis: '(' opened at {t.line}:{t.col} is never closed",
-                    t,
-                    hint="add the missing ')'",
-                )
-            if c.kind == "op" and c.value in ("]", "}"):
-                raise self.err(
-                    f"mismatched '{c.text}': '(' opened at {t.line}:{t.col} is still open", c
-                )
-            raise self.unexpected_after_operand(c)
         if op in ("true", "false"):
             self.next()
             return Const(op == "true", pos=self.pos(t))
-        if op == "!":
-            self.next()
-            return Not(self.as_formula(self.operand(_PREFIX_BP, t)), pos=self.pos(t))
-        if op in ("X", "F", "G"):
-            self.next()
-            if self.at("[") and t.text in ("X", "F", "G"):
-                return self.bounded(t)
-            return UnOp(op, self.as_formula(self.operand(_PREFIX_BP, t)), pos=self.pos(t))
-        if op == "-":
-            self.next()
-            v = self.operand(_NEG_BP, t)
-            if isinstance(v, _Lit):
-                return _Lit(-v.value, self.pos(t))
-            return self.make_arith("-", _Lit(0, self.pos(t)), v, t)
         if op in _BIN or op in _CMPS or op in ("+", "*"):
             raise self.err(
                 f"missing left operand for '{t.text}'",
@@ -379,25 +433,26 @@ class FormulaParser:
         raise self.err(f"unexpected {t.show()}: expected a formula or a term", t)
 
     # ---------------------------------------------------------- sub-parsers
-    def bounded(self, t: Token) -> Formula:
-        """``X[n] f``, ``X[!] f``, ``F[a..b] f``, ``G[a..b] f`` (also Spot's ``[a:b]``)."""
+    def bounded_head(self, t: Token) -> tuple:
+        """The bracket of ``X[n]``, ``X[!]``, ``F[a..b]``, ``G[a..b]`` (also Spot's ``[a:b]``):
+        ``("X[!]",)`` or ``(op, lo, hi)``; the operand follows."""
         lb = self.next()  # '['
         if t.value == "X" and self.at("!"):
             self.next()
             self.expect("]", "to close X[!")
-            return UnOp("X[!]", self.as_formula(self.operand(_PREFIX_BP, t)), pos=self.pos(t))
+            return ("X[!]",)
         if self.at("]"):
             raise self.err(f"empty bound {t.text}[]", lb, hint=f"write {t.text}[n] or a range")
+        lo_tok = self.peek()
         lo = self.bound_value()
         if t.value == "X":
             if self.at("!"):
                 raise self.err("strong X[n!] is not supported", self.peek(), hint="write X[n]")
             if self.at("..", ":", ","):
                 raise self.err("X[n] takes one number, not a range", self.peek())
+            self.check_bound(f"X[{lo}]", lo, lo_tok)
             self.bracket_close(lb, t)
-            return Bounded(
-                "X", lo, lo, self.as_formula(self.operand(_PREFIX_BP, t)), pos=self.pos(t)
-            )
+            return ("X", lo, lo)
         if not self.at("..", ":", ","):
             raise self.err(
                 f"{t.text}[a..b] expects two bounds", self.peek(), hint=f"write {t.text}[0..{lo}]"
@@ -415,14 +470,17 @@ class FormulaParser:
             raise self.err(
                 f"reversed range {t.text}[{lo}..{hi}]", hi_tok, hint=f"write {t.text}[{hi}..{lo}]"
             )
+        self.check_bound(f"{t.text}[{lo}..{hi}]", hi, hi_tok)
         self.bracket_close(lb, t)
-        return Bounded(
-            t.value,  # type: ignore[arg-type]
-            lo,
-            hi,
-            self.as_formula(self.operand(_PREFIX_BP, t)),
-            pos=self.pos(t),
-        )
+        return (t.value, lo, hi)
+
+    def check_bound(self, shown: str, n: int, where: Token) -> None:
+        if limits.MAX_BOUND.exceeded(n):
+            raise self.err(
+                limits.MAX_BOUND.message(f"the bound {n} of {shown}"),
+                where,
+                hint=limits.MAX_BOUND.hint,
+            )
 
     def bracket_close(self, lb: Token, t: Token) -> None:
         c = self.peek()
@@ -464,12 +522,16 @@ class FormulaParser:
                     raise self.err(f"index {k} out of range for {name} (length {len(vals)})", it)
                 return self.int_value(vals[k], self.pos(t))
             if self.scope.is_spec and name not in self.scope.arrays:
+                known = self.scope.known_names()
+                if name in known:
+                    raise self.err(f"'{name}' is not an array", t)
+                close = difflib.get_close_matches(name, list(self.scope.arrays), n=1)
                 raise self.err(
-                    f"'{name}' is not an array",
+                    f"undeclared array '{name}'",
                     t,
-                    hint=f"declare it as one: output {name}[N] : bool"
-                    if name not in self.scope.known_names()
-                    else None,
+                    hint=f"did you mean '{close[0]}'?"
+                    if close
+                    else f"declare it first, e.g. 'output {name}[N] : bool'",
                 )
             if self.scope.is_spec and not 0 <= k < self.scope.arrays[name]:
                 raise self.err(
@@ -558,7 +620,8 @@ class FormulaParser:
         body_start = self.i
         body_end = self.scan_body_end()
         results: list[Formula] = []
-        for scope in self.bindings(items, 0, self.scope):
+        count = [0]  # index combinations enumerated, including those a condition drops
+        for scope in self.bindings(items, 0, self.scope, count, t):
             sub = FormulaParser(self.toks, scope, self.src)
             sub.i = body_start
             v = sub.as_formula(sub.expr(0))
@@ -620,7 +683,14 @@ class FormulaParser:
                     depth -= 1
             j += 1
 
-    def bindings(self, items: list[tuple[str, object]], k: int, scope: Scope) -> Iterator[Scope]:
+    def bindings(
+        self,
+        items: list[tuple[str, object]],
+        k: int,
+        scope: Scope,
+        count: list[int],
+        quant: Token,
+    ) -> Iterator[Scope]:
         if k == len(items):
             yield scope
             return
@@ -633,7 +703,7 @@ class FormulaParser:
             if not isinstance(v, Const):
                 raise self.err("a quantifier condition must compare indices and parameters", start)
             if v.value:
-                yield from self.bindings(items, k + 1, scope)
+                yield from self.bindings(items, k + 1, scope, count, quant)
             return
         names: list[str]
         at: int
@@ -646,16 +716,23 @@ class FormulaParser:
 
         def rec(j: int, sc: Scope) -> Iterator[Scope]:
             if j == len(names):
-                yield from self.bindings(items, k + 1, sc)
+                yield from self.bindings(items, k + 1, sc, count, quant)
                 return
             for v in values:
+                count[0] += 1
+                if limits.MAX_INSTANCES.exceeded(count[0]):
+                    raise self.err(
+                        limits.MAX_INSTANCES.message(f"'{quant.value}' over these ranges"),
+                        quant,
+                        hint=limits.MAX_INSTANCES.hint,
+                    )
                 child = sc.child()
                 child.locals[names[j]] = v
                 yield from rec(j + 1, child)
 
         yield from rec(0, scope)
 
-    def range_values(self) -> list[int]:
+    def range_values(self) -> Sequence[int]:
         """``lo..hi`` (inclusive) or the name of a list parameter, or ``[a, b, c]``."""
         t = self.peek()
         if t.kind == "ident" and t.value in self.scope.lists and self.peek(1).value != "[":
@@ -666,7 +743,13 @@ class FormulaParser:
             raise self.err(f"expected '..' in the range, found {self.peek().show()}", self.peek())
         self.next()
         hi = self.const_int(self.expr(_ADD_BP), "a range bound")
-        return list(range(lo, hi + 1))
+        if limits.MAX_INSTANCES.exceeded(hi - lo + 1):
+            raise self.err(
+                limits.MAX_INSTANCES.message(f"the range {lo}..{hi} ({hi - lo + 1} values)"),
+                t,
+                hint=limits.MAX_INSTANCES.hint,
+            )
+        return range(lo, hi + 1)
 
     # --------------------------------------------------------- conversion
     def resolve(self, name: str, t: Token) -> object:

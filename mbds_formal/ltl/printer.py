@@ -28,6 +28,7 @@ from mbds_formal.ltl.ast import (
     Term,
     UnOp,
     Var,
+    fold,
 )
 from mbds_formal.ltl.parser import IDENT_RE
 
@@ -60,18 +61,24 @@ def _is_bare(name: str) -> bool:
 
 def term_to_string(t: Term) -> str:
     """A term: ``x + 1``, ``x - (y + 1)``, ``-3``."""
-    if isinstance(t, Var):
-        return quote_name(t.name)
-    if isinstance(t, EnumLit):
-        return quote_name(t.name)
-    if isinstance(t, Int):
-        return str(t.value)
-    if isinstance(t, Arith):
-        rhs = term_to_string(t.rhs)
-        if isinstance(t.rhs, Arith):
-            rhs = f"({rhs})"
-        return f"{term_to_string(t.lhs)} {t.op} {rhs}"
-    raise TypeError(f"not a term: {t!r}")
+
+    def kids(u: Term) -> list[Term]:
+        if isinstance(u, Arith):
+            return [u.lhs, u.rhs]
+        if not isinstance(u, Var | EnumLit | Int):
+            raise TypeError(f"not a term: {u!r}")
+        return []
+
+    def show(u: Term, args: list[str]) -> str:
+        if isinstance(u, Var | EnumLit):
+            return quote_name(u.name)
+        if isinstance(u, Int):
+            return str(u.value)
+        assert isinstance(u, Arith), u
+        lhs, rhs = args
+        return f"{lhs} {u.op} ({rhs})" if isinstance(u.rhs, Arith) else f"{lhs} {u.op} {rhs}"
+
+    return fold(t, kids, show)
 
 
 def atom_label(atom: Atom) -> str:
@@ -96,48 +103,67 @@ def to_string(f: Formula, *, full_parens: bool = True, quote_cmp: bool = False) 
 
 
 class _Printer:
+    """Prints without recursion: the pieces go onto a list, written once at the end,
+    so that a formula thousands of operators deep prints in linear time."""
+
     def __init__(self, full: bool, quote_cmp: bool) -> None:
         self.full = full
         self.quote_cmp = quote_cmp
 
+    def level(self, f: Formula) -> int:
+        """The precedence level of ``f`` as printed (it depends on ``f``'s own operator only)."""
+        if isinstance(f, Const | AP):
+            return _ATOM_LEVEL
+        if isinstance(f, Cmp):
+            return _ATOM_LEVEL if self.quote_cmp else _ATOM_LEVEL - 1
+        if isinstance(f, Not | UnOp | Bounded):
+            return _UNARY_LEVEL
+        if isinstance(f, BinOp):
+            return _LEVEL[f.op]
+        raise TypeError(f"not a formula: {f!r}")
+
     def show(self, f: Formula, top: bool = False) -> tuple[str, int]:
         """Text and precedence level of ``f``."""
-        if isinstance(f, Const):
-            return ("true" if f.value else "false"), _ATOM_LEVEL
-        if isinstance(f, AP):
-            return quote_name(f.name), _ATOM_LEVEL
-        if isinstance(f, Cmp):
-            text = atom_label(f)
-            if self.quote_cmp:
-                return quote_name(text), _ATOM_LEVEL
-            return text, _ATOM_LEVEL - 1
-        if isinstance(f, Not | UnOp | Bounded):
-            if isinstance(f, Not):
-                head = "!"
-            elif isinstance(f, UnOp):
-                head = f.op + " " if f.op != "X[!]" else "X[!] "
-            elif f.op == "X":
-                head = f"X[{f.lo}] "
+        out: list[str] = []
+        todo: list[Formula | str] = [f]
+        while todo:
+            g = todo.pop()
+            if isinstance(g, str):
+                out.append(g)
+            elif isinstance(g, Const):
+                out.append("true" if g.value else "false")
+            elif isinstance(g, AP):
+                out.append(quote_name(g.name))
+            elif isinstance(g, Cmp):
+                text = atom_label(g)
+                out.append(quote_name(text) if self.quote_cmp else text)
+            elif isinstance(g, Not | UnOp | Bounded):
+                if isinstance(g, Not):
+                    head = "!"
+                elif isinstance(g, UnOp):
+                    head = g.op + " " if g.op != "X[!]" else "X[!] "
+                elif g.op == "X":
+                    head = f"X[{g.lo}] "
+                else:
+                    head = f"{g.op}[{g.lo}..{g.hi}] "
+                lvl = self.level(g.arg)
+                if lvl < _UNARY_LEVEL or lvl == _ATOM_LEVEL - 1:  # binary operand or comparison
+                    todo += [")", g.arg, head.rstrip() + "("]
+                else:
+                    todo += [g.arg, head]
+            elif isinstance(g, BinOp):
+                lvl = _LEVEL[g.op]
+                ll, rl = self.level(g.lhs), self.level(g.rhs)
+                if self.full:
+                    lpar = ll <= _ATOM_LEVEL - 1 and not isinstance(g.lhs, Not | UnOp | Bounded)
+                    rpar = rl <= _ATOM_LEVEL - 1 and not isinstance(g.rhs, Not | UnOp | Bounded)
+                else:
+                    right = g.op in _RIGHT
+                    lpar = ll < lvl or (ll == lvl and right)
+                    rpar = rl < lvl or (rl == lvl and not right)
+                todo += [")", g.rhs, "("] if rpar else [g.rhs]
+                todo.append(f" {g.op} ")
+                todo += [")", g.lhs, "("] if lpar else [g.lhs]
             else:
-                head = f"{f.op}[{f.lo}..{f.hi}] "
-            arg, lvl = self.show(f.arg)
-            if lvl < _UNARY_LEVEL or lvl == _ATOM_LEVEL - 1:  # binary operand or comparison
-                return f"{head.rstrip()}({arg})", _UNARY_LEVEL
-            return head + arg, _UNARY_LEVEL
-        if isinstance(f, BinOp):
-            lvl = _LEVEL[f.op]
-            ls, ll = self.show(f.lhs)
-            rs, rl = self.show(f.rhs)
-            if self.full:
-                lpar = ll <= _ATOM_LEVEL - 1 and not isinstance(f.lhs, Not | UnOp | Bounded)
-                rpar = rl <= _ATOM_LEVEL - 1 and not isinstance(f.rhs, Not | UnOp | Bounded)
-            else:
-                right = f.op in _RIGHT
-                lpar = ll < lvl or (ll == lvl and right)
-                rpar = rl < lvl or (rl == lvl and not right)
-            if lpar:
-                ls = f"({ls})"
-            if rpar:
-                rs = f"({rs})"
-            return f"{ls} {f.op} {rs}", lvl
-        raise TypeError(f"not a formula: {f!r}")
+                raise TypeError(f"not a formula: {g!r}")
+        return "".join(out), self.level(f)

@@ -41,7 +41,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from mbds_formal import limits
 from mbds_formal.errors import SpecError
+from mbds_formal.fileio import read_text
 from mbds_formal.ltl.ast import (
     BoolDomain,
     Domain,
@@ -148,9 +150,9 @@ def load_spec(path: str | Path, params: Mapping[str, int] | None = None) -> Spec
         SpecError: the file cannot be read, or is malformed (with its position).
     """
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise SpecError(f"cannot read spec file: {e}", file=str(path)) from None
+        text = read_text(path, "a spec file", SpecError)
+    except OSError as e:
+        raise SpecError(f"cannot read spec file: {e.strerror or e}", file=str(path)) from None
     return parse_spec(text, str(path), params=params)
 
 
@@ -315,6 +317,12 @@ class _SpecParser:
                 size = p.const_int(p.expr(_ADD_BP), "an array size")
                 if size < 1:
                     raise p.err(f"array size must be at least 1, got {size}", st)
+                if limits.MAX_ARRAY.exceeded(size):
+                    raise p.err(
+                        limits.MAX_ARRAY.message(f"the array size {size} of {t.value}"),
+                        st,
+                        hint=limits.MAX_ARRAY.hint,
+                    )
                 p.bracket_close(lb, t)
             decls.append((t, size))
             if not p.at(","):
@@ -367,6 +375,7 @@ class _SpecParser:
             return dom
         if t.kind == "eof":
             raise p.err("missing domain", t, hint="bool, lo..hi, or {A, B, C}")
+        lo_t = p.peek()
         lo = p.const_int(p.expr(_ADD_BP), "a domain bound")
         if not p.at(".."):
             raise p.err(
@@ -379,6 +388,12 @@ class _SpecParser:
         hi = p.const_int(p.expr(_ADD_BP), "a domain bound")
         if hi < lo:
             raise p.err(f"empty domain {lo}..{hi}", hi_t)
+        if limits.MAX_DOMAIN.exceeded(hi - lo + 1):
+            raise p.err(
+                limits.MAX_DOMAIN.message(f"the domain {lo}..{hi} ({hi - lo + 1} values)"),
+                lo_t,
+                hint=limits.MAX_DOMAIN.hint,
+            )
         return IntRange(lo, hi)
 
     # --------------------------------------------------------- definitions

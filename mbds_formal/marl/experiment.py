@@ -18,21 +18,32 @@ Per episode of joint learning a run records: the return (the environment's
 rewards summed over agents; the shield penalty is *not* included, so that
 returns compare across methods), collisions (pairs of agents), steps (the
 episode length: the step on which the last agent arrived, or the step limit),
-whether all agents arrived, shield interventions (agent actions replaced) and
-wall time. The learner's updates do include the penalty: a replaced proposal is
+whether all agents arrived, shield interventions (agent actions replaced),
+violations (obligations of the map's collision + obstacle spec that the runtime
+monitor, :mod:`mbds_formal.marl.monitor`, saw violated; each at most once an
+episode) and wall time. The learner's updates do include the penalty: a replaced proposal is
 updated with reward ``penalty`` (see :class:`mbds_formal.marl.learners.Learner`).
 
 Runs are independent and seeded (``numpy.random.default_rng(seed)``);
 :func:`run_experiment` runs them in worker processes.
+
+``results.json`` (schema ``mbds-experiment/2``) names the intervention counts
+apart: ``interventions_learning`` counts the agent actions the shield replaced
+during joint learning (the sum of the ``episodes.csv`` column, what
+``summary.md`` shows), ``eval.interventions`` those of the greedy evaluation
+episode, and ``shield_counters_learning_and_eval`` holds the scheme's own
+counters, which cover both (its ``interventions`` is the sum of the two).
+Schema 1 called the first ``interventions`` and the counters
+``shield_counters``; :func:`read_results` reads both schemas.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import math
-import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -118,6 +129,7 @@ class EpisodeRecord:
     arrived: bool
     interventions: int
     seconds: float
+    violations: int = 0
 
 
 @dataclass
@@ -133,6 +145,18 @@ class RunResult:
     solo_seconds: float = 0.0
     seconds: float = 0.0
     shield_counters: dict[str, int] = field(default_factory=dict)
+    """The shielding scheme's own counters over its whole life: every joint-learning
+    episode *and* the greedy evaluation episode (so its ``interventions`` is
+    :attr:`interventions` plus :attr:`eval_interventions`). ``results.json``:
+    ``shield_counters_learning_and_eval``."""
+    eval_violations: int = 0
+    eval_interventions: int = 0
+    """Agent actions the shield replaced in the greedy evaluation episode."""
+
+    @property
+    def violations(self) -> int:
+        """Obligation violations the runtime monitor saw during joint learning."""
+        return sum(e.violations for e in self.episodes)
 
     @property
     def collisions(self) -> int:
@@ -141,7 +165,8 @@ class RunResult:
 
     @property
     def interventions(self) -> int:
-        """Agent actions the shield replaced during joint learning."""
+        """Agent actions the shield replaced during joint learning (the evaluation episode is
+        not included; ``results.json``: ``interventions_learning``)."""
         return sum(e.interventions for e in self.episodes)
 
     @property
@@ -178,6 +203,20 @@ def make_shielding(scheme: str, abstraction, k: int):
     if scheme == "dynamic":
         return DynamicShielding(abstraction, k)
     raise ExperimentError(f"unknown shielding scheme {scheme!r}")
+
+
+@functools.lru_cache(maxsize=8)
+def _monitor_spec(map_text: str, agents: int):
+    """The map's collision + obstacle spec, compiled for the runtime monitor (once per
+    process and map: the obstacle automata take a moment to build)."""
+    from mbds_formal.envs.gridmap import map_spec_text, parse_map
+    from mbds_formal.envs.gridworld import GridworldAbstraction
+    from mbds_formal.ltl.spec import parse_spec
+    from mbds_formal.shields.obligations import compile_spec
+
+    grid = parse_map(map_text)
+    spec = parse_spec(map_spec_text(grid, agents), file=f"<builtin {grid.name}>")
+    return compile_spec(spec, GridworldAbstraction(grid, agents), builtin=False)
 
 
 def make_learner(name: str, n_agents: int, n_cells: int, rng: np.random.Generator):
@@ -252,7 +291,8 @@ def run_one(cfg: RunConfig) -> RunResult:
     """
     from mbds_formal.envs import gridworld_v0
     from mbds_formal.marl.learners import train_solo
-    from mbds_formal.marl.wrapper import ShieldedParallelEnv
+    from mbds_formal.marl.monitor import RuntimeMonitor
+    from mbds_formal.marl.wrapper import MonitoredParallelEnv, ShieldedParallelEnv
 
     learner_name, scheme = _split(cfg.method)
     t0 = time.perf_counter()
@@ -273,23 +313,29 @@ def run_one(cfg: RunConfig) -> RunResult:
         train_solo(learner, i, ab.move, starts, goal, cfg.solo_episodes, cfg.max_steps, rng)
     result = RunResult(config=cfg)
     result.solo_seconds = time.perf_counter() - t0
-    env = base
+    monitor = RuntimeMonitor(_monitor_spec(grid.to_text(), cfg.agents), ab)
+    env: object = MonitoredParallelEnv(base, monitor)
     shielding = None
     if scheme is not None:
         shielding = make_shielding(scheme, ab, cfg.k)
-        env = ShieldedParallelEnv(base, shielding, mode="substitute", penalty=cfg.penalty)
+        env = ShieldedParallelEnv(
+            base, shielding, mode="substitute", penalty=cfg.penalty, monitor=monitor
+        )
     for ep in range(cfg.episodes):
         t = time.perf_counter()
         ret, col, steps, arrived, inter = _episode(
             env, learner, agents, learn=True, seed=cfg.seed, penalty=cfg.penalty
         )
+        seconds = time.perf_counter() - t
+        viol = len(monitor.episode_violations)
         result.episodes.append(
-            EpisodeRecord(ep, ret, col, steps, arrived, inter, time.perf_counter() - t)
+            EpisodeRecord(ep, ret, col, steps, arrived, inter, seconds, violations=viol)
         )
-    ret, col, steps, arrived, _ = _episode(
+    ret, col, steps, arrived, result.eval_interventions = _episode(
         env, learner, agents, learn=False, seed=cfg.seed, penalty=cfg.penalty
     )
     result.eval_return, result.eval_collisions = ret, col
+    result.eval_violations = len(monitor.episode_violations)
     result.eval_steps, result.eval_arrived = steps, arrived
     if shielding is not None and hasattr(shielding, "counters"):
         c = shielding.counters
@@ -300,28 +346,65 @@ def run_one(cfg: RunConfig) -> RunResult:
 
 # ---------------------------------------------------------------- many runs
 class _Progress:
-    """A one-line progress bar on stderr (``done/total``, elapsed, ETA)."""
+    """A one-line progress bar on stderr: ``done/total``, elapsed, and an ETA.
 
-    def __init__(self, total: int, enabled: bool) -> None:
-        self.total, self.done, self.enabled = total, 0, enabled
+    Runs cost very different times (a centralized shield's run can take a hundred
+    times an unshielded one), so the ETA sums, over the runs still to do, the mean
+    cost of the finished runs of the same map and method (of the same method on
+    another map when that map has none yet), divided by the workers. Until every
+    method still to run has finished once, no ETA is shown.
+    """
+
+    def __init__(self, configs: Sequence[RunConfig], enabled: bool, jobs: int = 1) -> None:
+        self.total, self.done, self.enabled = len(configs), 0, enabled
+        self.jobs = max(1, jobs)
         self.t0 = time.perf_counter()
+        self.left: dict[tuple[str, str], int] = {}
+        for c in configs:
+            self.left[(c.map, c.method)] = self.left.get((c.map, c.method), 0) + 1
+        self.cost: dict[object, list[float]] = {}
 
-    def update(self, label: str) -> None:
+    def eta(self) -> float | None:
+        """Seconds still to go, or ``None`` while some method has no finished run."""
+        total, runs = 0.0, 0
+        for (m, method), n in self.left.items():
+            if not n:
+                continue
+            seen = self.cost.get((m, method)) or self.cost.get(method)
+            if not seen:
+                return None
+            total += n * sum(seen) / len(seen)
+            runs += n
+        return total / min(self.jobs, runs) if runs else 0.0
+
+    def update(self, cfg: RunConfig, seconds: float) -> None:
         self.done += 1
+        self.left[(cfg.map, cfg.method)] -= 1
+        self.cost.setdefault((cfg.map, cfg.method), []).append(seconds)
+        self.cost.setdefault(cfg.method, []).append(seconds)
         if not self.enabled:
             return
         el = time.perf_counter() - self.t0
-        eta = el / self.done * (self.total - self.done)
+        eta = self.eta()
+        shown = "ETA after one run of each method" if eta is None else f"ETA {_clock(eta)}"
         width = 24
         fill = int(width * self.done / self.total)
         bar = "#" * fill + "-" * (width - fill)
+        label = f"{cfg.map} {cfg.method} seed {cfg.seed}"
         sys.stderr.write(
-            f"\r[{bar}] {self.done}/{self.total} runs  {el:6.0f}s elapsed"
-            f"  ETA {eta:5.0f}s  {label[:40]:<40}"
+            f"\r[{bar}] {self.done}/{self.total} runs  {_clock(el)} elapsed"
+            f"  {shown:<32}  {label[:40]:<40}"
         )
         if self.done == self.total:
             sys.stderr.write("\n")
         sys.stderr.flush()
+
+
+def _clock(s: float) -> str:
+    """``1h05m``, ``12m30s`` or ``45s``."""
+    m, sec = divmod(int(round(s)), 60)
+    h, m = divmod(m, 60)
+    return f"{h}h{m:02d}m" if h else f"{m}m{sec:02d}s" if m else f"{sec}s"
 
 
 def run_experiment(
@@ -333,18 +416,15 @@ def run_experiment(
 ) -> list[RunResult]:
     """Run every configuration (in ``jobs`` worker processes); results in input order."""
     cfgs = list(configs)
-    bar = _Progress(len(cfgs), progress)
+    bar = _Progress(cfgs, progress, jobs)
     out: list[RunResult | None] = [None] * len(cfgs)
-
-    def label(c: RunConfig) -> str:
-        return f"{c.map} {c.method} seed {c.seed}"
 
     if jobs <= 1:
         for n, c in enumerate(cfgs):
             out[n] = run_one(c)
             if on_result:
                 on_result(out[n])  # type: ignore[arg-type]
-            bar.update(label(c))
+            bar.update(c, out[n].seconds)  # type: ignore[union-attr]
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             futs = {pool.submit(run_one, c): n for n, c in enumerate(cfgs)}
@@ -353,7 +433,7 @@ def run_experiment(
                 out[n] = f.result()
                 if on_result:
                     on_result(out[n])  # type: ignore[arg-type]
-                bar.update(label(cfgs[n]))
+                bar.update(cfgs[n], out[n].seconds)  # type: ignore[union-attr]
     return [r for r in out if r is not None]
 
 
@@ -384,7 +464,8 @@ def summarize(results: Sequence[RunResult]) -> list[dict]:
         row["eval_steps"] = _mean_std([float(r.eval_steps) for r in rs])
         row["eval_arrived"] = sum(r.eval_arrived for r in rs)
         row["eval_collisions"] = _mean_std([float(r.eval_collisions) for r in rs])
-        row["interventions"] = _mean_std([float(r.interventions) for r in rs])
+        row["interventions_learning"] = _mean_std([float(r.interventions) for r in rs])
+        row["violations"] = _mean_std([float(r.violations) for r in rs])
         row["seconds"] = _mean_std([r.seconds for r in rs])
         rows.append(row)
     return rows
@@ -401,7 +482,7 @@ def summary_table(rows: Sequence[dict]) -> str:
     """The summary as a Markdown table."""
     head = (
         "| map | method | seeds | collisions (learning) | max return | fewest steps "
-        "(runs that arrived) | steps, last 10% | greedy steps (arrived) | interventions "
+        "(runs that arrived) | steps, last 10% | greedy steps (arrived) | interventions (learning) "
         "| s/run |\n"
         "|---|---|---|---|---|---|---|---|---|---|\n"
     )
@@ -411,22 +492,15 @@ def summary_table(rows: Sequence[dict]) -> str:
             f"| {r['map']} | {r['method']} | {r['seeds']} | {_fmt(r['collisions'])} | "
             f"{_fmt(r['max_return'])} | {_fmt(r['best_steps'])} ({r['arrived_runs']}) | "
             f"{_fmt(r['final_steps'])} | {_fmt(r['eval_steps'])} ({r['eval_arrived']}) | "
-            f"{_fmt(r['interventions'], 0)} | {_fmt(r['seconds'], 0)} |"
+            f"{_fmt(r['interventions_learning'], 0)} | {_fmt(r['seconds'], 0)} |"
         )
     return head + "\n".join(lines) + "\n"
 
 
 def _atomic_write(path: Path, data: str | bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        if isinstance(data, bytes):
-            tmp.write_bytes(data)
-        else:
-            tmp.write_text(data, encoding="utf-8")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    from mbds_formal.fileio import atomic_write
+
+    atomic_write(data, path)  # the umask's mode; an error names `path`, not a temporary
 
 
 def write_results(results: Sequence[RunResult], out: Path, *, figures: bool = True) -> list[Path]:
@@ -451,6 +525,7 @@ def write_results(results: Sequence[RunResult], out: Path, *, figures: bool = Tr
             "arrived",
             "interventions",
             "seconds",
+            "violations",
         ]
     )
     for r in results:
@@ -468,6 +543,7 @@ def write_results(results: Sequence[RunResult], out: Path, *, figures: bool = Tr
                     int(e.arrived),
                     e.interventions,
                     f"{e.seconds:.4f}",
+                    e.violations,
                 ]
             )
     p = out / "episodes.csv"
@@ -475,12 +551,13 @@ def write_results(results: Sequence[RunResult], out: Path, *, figures: bool = Tr
     written.append(p)
     rows = summarize(results)
     doc = {
-        "schema": "mbds-experiment/1",
+        "schema": "mbds-experiment/2",
         "runs": [
             {
                 "config": asdict(r.config),
                 "collisions": r.collisions,
-                "interventions": r.interventions,
+                "interventions_learning": r.interventions,
+                "violations": r.violations,
                 "max_return": r.max_return,
                 "best_steps": r.best_steps,
                 "final_steps": r.final_steps,
@@ -489,10 +566,12 @@ def write_results(results: Sequence[RunResult], out: Path, *, figures: bool = Tr
                     "steps": r.eval_steps,
                     "arrived": r.eval_arrived,
                     "collisions": r.eval_collisions,
+                    "violations": r.eval_violations,
+                    "interventions": r.eval_interventions,
                 },
                 "solo_seconds": r.solo_seconds,
                 "seconds": r.seconds,
-                "shield_counters": r.shield_counters,
+                "shield_counters_learning_and_eval": r.shield_counters,
             }
             for r in results
         ],
@@ -525,7 +604,7 @@ def read_results(folder: Path) -> list[RunResult]:
         rows = list(csv.DictReader((folder / "episodes.csv").open(encoding="utf-8")))
     except (OSError, ValueError) as e:
         raise ExperimentError(f"{folder}: cannot read the experiment results: {e}") from None
-    if doc.get("schema") != "mbds-experiment/1":
+    if doc.get("schema") not in ("mbds-experiment/1", "mbds-experiment/2"):
         raise ExperimentError(f"{folder}/results.json: not an mbds experiment file")
     results: dict[tuple[str, str, int], RunResult] = {}
     for run in doc["runs"]:
@@ -534,7 +613,12 @@ def read_results(folder: Path) -> list[RunResult]:
         ev = run["eval"]
         r.eval_return, r.eval_steps = ev["return"], ev["steps"]
         r.eval_arrived, r.eval_collisions = ev["arrived"], ev["collisions"]
-        r.shield_counters = dict(run["shield_counters"])
+        r.eval_violations = int(ev.get("violations", 0))  # absent in older results
+        # schema 1 named the counters "shield_counters" (and had no eval interventions)
+        r.shield_counters = dict(
+            run.get("shield_counters_learning_and_eval", run.get("shield_counters", {}))
+        )
+        r.eval_interventions = int(ev.get("interventions", 0))
         results[(cfg.map, cfg.method, cfg.seed)] = r
     for row in rows:
         key = (row["map"], row["method"], int(row["seed"]))
@@ -547,6 +631,7 @@ def read_results(folder: Path) -> list[RunResult]:
                 row["arrived"] == "1",
                 int(row["interventions"]),
                 float(row["seconds"]),
+                int(row.get("violations") or 0),
             )
         )
     return list(results.values())

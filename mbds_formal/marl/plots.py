@@ -6,8 +6,10 @@
 3. *min steps*: the fewest steps so far of an episode in which every agent
    reached its goal (blank until the first such episode).
 
-Each line is the mean over seeds with a band of one standard deviation.
-Matplotlib runs with the non-interactive Agg backend.
+Each line is the mean over seeds with a band of one standard deviation over the
+seeds; the y axes are labelled, the title names the map, the methods and the
+number of seeds, and a caption under the panels says which curves are running
+bests and which cumulative. Matplotlib runs with the non-interactive Agg backend.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from mbds_formal.marl.experiment import RunResult
 
-__all__ = ["curves", "learning_figure"]
+__all__ = ["curves", "learning_figure", "learning_plot"]
 
 _COLORS = {
     "cq": "tab:gray",
@@ -51,6 +53,17 @@ def curves(run: RunResult) -> dict[str, np.ndarray]:
 
 def learning_figure(results: Sequence[RunResult], title: str) -> bytes:
     """The three panels for the runs of one map (grouped by method), as PNG bytes."""
+    import matplotlib.pyplot as plt
+
+    fig = learning_plot(results, title)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def learning_plot(results: Sequence[RunResult], title: str):  # noqa: ANN201 - a Figure
+    """The Matplotlib figure of :func:`learning_figure` (close it with ``plt.close``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -59,19 +72,19 @@ def learning_figure(results: Sequence[RunResult], title: str) -> bytes:
     methods: dict[str, list[RunResult]] = {}
     for r in results:
         methods.setdefault(r.config.method, []).append(r)
-    panels = (
-        ("max_return", "max reward"),
-        ("collisions", "collisions during learning"),
-        ("min_steps", "min steps to goals"),
+    panels = (  # (curve, panel title, y label)
+        ("max_return", "max reward (running best)", "best episode return so far"),
+        ("collisions", "collisions during learning (cumulative)", "collisions so far"),
+        ("min_steps", "min steps to goals (running best)", "fewest steps so far"),
     )
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
     for method, rs in methods.items():
         cs = [curves(r) for r in rs]
         n = min(len(c["collisions"]) for c in cs)
         if n == 0:
             continue
         x = np.arange(1, n + 1)
-        for ax, (key, _) in zip(axes, panels, strict=True):
+        for ax, (key, _, _) in zip(axes, panels, strict=True):
             ys = np.vstack([c[key][:n] for c in cs])
             with np.errstate(invalid="ignore"):
                 valid = ~np.isnan(ys)
@@ -88,14 +101,26 @@ def learning_figure(results: Sequence[RunResult], title: str) -> bytes:
             style = "--" if method.endswith("+cs") else "-"  # CS often coincides with DS
             ax.plot(x, mean, style, label=method.upper(), color=color, lw=1.5)
             ax.fill_between(x, mean - dev, mean + dev, color=color, alpha=0.15, lw=0)
-    for ax, (_, name) in zip(axes, panels, strict=True):
+    for ax, (_, name, ylabel) in zip(axes, panels, strict=True):
         ax.set_title(name)
-        ax.set_xlabel("episode")
+        ax.set_xlabel("episode of joint learning")
+        ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"{title}: {len(results)} runs")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    seeds = sorted({len(rs) for rs in methods.values()})
+    if len(seeds) == 1:
+        per = f"{seeds[0]} seed{'s' if seeds[0] != 1 else ''}"
+    else:  # methods with different numbers of seeds (or no runs at all)
+        per = ", ".join(f"{m.upper()} {len(rs)}" for m, rs in methods.items()) + " seeds"
+    fig.suptitle(f"{title}: {', '.join(m.upper() for m in methods)}; {per} per method")
+    fig.text(
+        0.5,
+        0.01,
+        "Lines: mean over seeds; bands: ±1 standard deviation over seeds.\nMax reward and "
+        "min steps are the best up to each episode (min steps is blank until every agent "
+        "arrived in one episode); collisions are summed from the first episode.",
+        ha="center",
+        fontsize=8,
+    )
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    return fig

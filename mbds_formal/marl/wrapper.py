@@ -25,6 +25,13 @@ since that is what the environment will do with them; this is not counted as a
 replacement. Should the shield move a frozen agent (to make room for another),
 the wrapper passes it in ``env.step(..., unfreeze=...)`` so that the environment
 executes exactly what the shield decided.
+
+Violations. Given ``monitor=`` (a :class:`~mbds_formal.marl.monitor.RuntimeMonitor`,
+or a spec to build one from), the wrapper runs the spec's explicit automata on
+the executed trace and reports ``infos[agent]["violations"]``: the names of the
+obligations mentioning that agent violated at this step (``[]`` otherwise).
+:class:`MonitoredParallelEnv` does the same for an unshielded environment, so
+shielded and unshielded runs are judged by the same monitor.
 """
 
 from __future__ import annotations
@@ -36,14 +43,18 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from mbds_formal.envs.abstraction import FiniteAbstraction, JointAction, State
 from mbds_formal.errors import ShieldError
+from mbds_formal.ltl.spec import Spec
+from mbds_formal.marl.monitor import RuntimeMonitor
 from mbds_formal.shields.check import Shielding
+from mbds_formal.shields.obligations import CompiledSpec
 
-__all__ = ["ShieldableEnv", "ShieldedParallelEnv", "N_ACTIONS"]
+__all__ = ["ShieldableEnv", "ShieldedParallelEnv", "MonitoredParallelEnv", "N_ACTIONS"]
 
 N_ACTIONS = 5
 """Length of an action mask (the gridworld's actions 0..4)."""
 
 Mode = Literal["substitute", "mask"]
+MonitorArg = RuntimeMonitor | Spec | CompiledSpec | None
 
 
 @runtime_checkable
@@ -75,11 +86,14 @@ class ShieldedParallelEnv(BaseParallelWrapper[str, Any, int]):
         mode: ``"substitute"`` or ``"mask"`` (module docstring).
         penalty: added to the reward of every agent whose action was replaced
             (substitute mode only).
+        monitor: a runtime monitor on ``env.abstraction`` (or a spec to build one
+            from): every info then carries ``"violations"`` (module docstring).
 
     Attributes:
         interventions: actions replaced in this episode.
         total_interventions: actions replaced since construction.
         last_executed: the joint action executed by the last step (agent order).
+        monitor: the runtime monitor, or ``None``.
 
     Raises:
         ShieldError: ``env`` is not a :class:`ShieldableEnv`, ``shielding`` lacks
@@ -92,6 +106,7 @@ class ShieldedParallelEnv(BaseParallelWrapper[str, Any, int]):
         shielding: Shielding,
         mode: Mode = "substitute",
         penalty: float = -1.0,
+        monitor: MonitorArg = None,
     ) -> None:
         missing = [
             name
@@ -121,6 +136,7 @@ class ShieldedParallelEnv(BaseParallelWrapper[str, Any, int]):
         self.interventions = 0
         self.total_interventions = 0
         self.last_executed: JointAction = ()
+        self.monitor = _as_monitor(monitor, env)
 
     # ------------------------------------------------------------ delegation
     @property
@@ -191,6 +207,8 @@ class ShieldedParallelEnv(BaseParallelWrapper[str, Any, int]):
         self.interventions = 0
         self.last_executed = ()
         infos = {a: dict(i) for a, i in infos.items()}
+        if self.monitor is not None:
+            _report(infos, self.monitor, self.env, self.monitor.reset(self.env.abstract_state()))
         self._add_masks(infos)
         return obs, infos
 
@@ -212,7 +230,9 @@ class ShieldedParallelEnv(BaseParallelWrapper[str, Any, int]):
             The environment's step result; ``infos[agent]["shield"]`` is
             ``{"proposed": a, "executed": b, "replaced": bool}`` (``proposed`` is what the
             shield saw: 0 for a frozen agent), and in mask mode ``infos[agent]["action_mask"]``
-            is the mask for the next decision (left out once the episode is over).
+            is the mask for the next decision (left out once the episode is over). With a
+            monitor, ``infos[agent]["violations"]`` lists the obligations mentioning the
+            agent that this step violated.
 
         Raises:
             ShieldError: an action missing for a non-frozen live agent, or the shield fails.
@@ -258,5 +278,111 @@ class ShieldedParallelEnv(BaseParallelWrapper[str, Any, int]):
             infos[a]["shield"] = {"proposed": p, "executed": b, "replaced": r}
             if r and self.mode == "substitute" and a in rewards:
                 rewards[a] = rewards[a] + self.penalty
+        if self.monitor is not None:
+            names = self.monitor.step(state, executed, self.env.abstract_state())
+            _report(infos, self.monitor, self.env, names)
         self._add_masks(infos)
+        return obs, rewards, terminations, truncations, infos
+
+
+def _as_monitor(monitor: MonitorArg, env: Any) -> RuntimeMonitor | None:
+    if monitor is None or isinstance(monitor, RuntimeMonitor):
+        return monitor
+    if isinstance(monitor, Spec | CompiledSpec):
+        return RuntimeMonitor(monitor, env.abstraction)
+    raise ShieldError(
+        f"monitor must be a RuntimeMonitor, a Spec or a CompiledSpec, not {type(monitor).__name__}"
+    )
+
+
+def _report(
+    infos: dict[str, dict[str, Any]], monitor: RuntimeMonitor, env: Any, names: list[str]
+) -> None:
+    """``infos[agent]["violations"]``: the names among ``names`` that mention the agent."""
+    for i, a in enumerate(env.possible_agents):
+        if a in infos:
+            infos[a]["violations"] = monitor.involving(names, i)
+
+
+class MonitoredParallelEnv(BaseParallelWrapper[str, Any, int]):
+    """A :class:`ShieldableEnv` with a runtime monitor and no shield (the unshielded run).
+
+    The environment steps the agents' actions unchanged; the monitor reads the
+    executed joint action (*stay* for a frozen agent, whose action the environment
+    ignores) and every info carries ``"violations"``, as in :class:`ShieldedParallelEnv`.
+
+    Args:
+        env: the environment.
+        monitor: a :class:`~mbds_formal.marl.monitor.RuntimeMonitor` on ``env.abstraction``,
+            or a spec (parsed or compiled) to build one from.
+
+    Raises:
+        ShieldError: ``env`` is not a :class:`ShieldableEnv`, or ``monitor`` is neither a
+            monitor nor a spec.
+    """
+
+    def __init__(self, env: Any, monitor: RuntimeMonitor | Spec | CompiledSpec) -> None:
+        missing = [
+            n for n in ("possible_agents", "abstraction", "abstract_state") if not hasattr(env, n)
+        ]
+        if missing:
+            raise ShieldError(
+                f"{type(env).__name__} cannot be monitored: it lacks {', '.join(missing)} "
+                "(a ShieldableEnv, e.g. mbds_formal.envs.gridworld_v0.GridworldEnv)"
+            )
+        mon = _as_monitor(monitor, env)
+        if mon is None:
+            raise ShieldError("MonitoredParallelEnv needs a monitor (or a spec)")
+        super().__init__(env)
+        self.monitor: RuntimeMonitor = mon
+
+    @property
+    def possible_agents(self) -> list[str]:  # type: ignore[override]
+        """The wrapped environment's agents, in the abstraction's order."""
+        return list(self.env.possible_agents)
+
+    @property
+    def agents(self) -> list[str]:  # type: ignore[override]
+        """The wrapped environment's live agents."""
+        return list(self.env.agents)
+
+    @property
+    def metadata(self) -> dict[str, Any]:  # type: ignore[override]
+        """The wrapped environment's metadata."""
+        return dict(getattr(self.env, "metadata", {}))
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+        """Reset the environment, then the monitor on its abstract state."""
+        obs, infos = self.env.reset(seed=seed, options=options)
+        infos = {a: dict(i) for a, i in infos.items()}
+        _report(infos, self.monitor, self.env, self.monitor.reset(self.env.abstract_state()))
+        return obs, infos
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, Any],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        """Step the environment with ``actions``; the monitor reads the executed step."""
+        if not self.env.agents:
+            return self.env.step(actions)
+        agents = self.env.possible_agents
+        frozen = getattr(self.env, "frozen", None) or (False,) * len(agents)
+        live = set(self.env.agents)
+        state = self.env.abstract_state()
+        obs, rewards, terminations, truncations, infos = self.env.step(actions)
+        # the environment validated the actions; frozen and dead agents stayed
+        executed = tuple(
+            0 if f or a not in live else int(actions[a])
+            for a, f in zip(agents, frozen, strict=True)
+        )
+        names = self.monitor.step(state, executed, self.env.abstract_state())
+        infos = {a: dict(i) for a, i in infos.items()}
+        _report(infos, self.monitor, self.env, names)
         return obs, rewards, terminations, truncations, infos

@@ -95,15 +95,20 @@ class ObligationWatch:
     def read(self, state: State) -> None:
         """Read ``state`` if a step was taken since the last state read."""
         if self.pending:
-            self.tracker.advance(state)
+            if self.obligations:
+                self.tracker.advance(state)
             self.pending = False
 
     def memory(self) -> dict[int, int]:
         """Obligation index -> its automaton state now."""
+        if not self.obligations:
+            return {}
         return {o.index: q for o, q in zip(self.obligations, self.tracker.memory, strict=True)}
 
     def memory_of(self, gs: GroupShield) -> Memory:
         """The automaton states of a group shield's monitors, in its order."""
+        if not gs.monitors:
+            return ()
         mem = self.tracker.memory
         return tuple(mem[self._where[i]] for i in gs.monitors)
 
@@ -120,7 +125,7 @@ class ObligationWatch:
         if hit is None:
             ab = self.abstraction
             seen = {local}
-            frontier = [local]
+            frontier: list = [local]
             for _ in range(self.k):
                 nxt = []
                 for x in frontier:

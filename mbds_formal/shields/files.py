@@ -37,8 +37,6 @@ from __future__ import annotations
 import io
 import itertools
 import json
-import os
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -281,11 +279,11 @@ def dump_json(sf: ShieldFile) -> str:
 
 def save(sf: ShieldFile, path: str | Path) -> None:
     """Write ``sf`` to ``path``: ``.npz`` arrays if it ends in ``.npz``, else JSON (atomic)."""
+    from mbds_formal.fileio import atomic_write
+
     p = Path(path)
     if p.suffix != ".npz":
-        from mbds_formal.commands.common import write_output
-
-        write_output(dump_json(sf), str(p))
+        atomic_write(dump_json(sf), p)
         return
     arrays: dict[str, np.ndarray] = {"header": np.array(json.dumps(_header(sf)))}
     for n, mm in enumerate(sf.machines):
@@ -305,14 +303,7 @@ def save(sf: ShieldFile, path: str | Path) -> None:
             )
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent or Path("."))
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(buf.getvalue())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(buf.getvalue(), p)
 
 
 # ---------------------------------------------------------------- reading
@@ -477,8 +468,10 @@ def _load_npz(path: Path) -> ShieldFile:
     v = _V(str(path))
     try:
         z = np.load(path, allow_pickle=False)
-    except (ValueError, OSError) as e:
-        raise FormatError(f"not a readable .npz file: {e}", file=str(path)) from None
+    except (ValueError, OSError):
+        raise FormatError(
+            "not a shield .npz archive (a zip of .npy arrays)", file=str(path)
+        ) from None
     with z:
         if "header" not in z.files:
             raise v.fail("$", "missing array 'header'")
@@ -584,7 +577,7 @@ def to_dot(mm: MealyMachine, cols: int, *, max_inputs: int = 6) -> str:
 # ---------------------------------------------------------------- independent check
 
 
-def verify_machine(sf: ShieldFile, mm: MealyMachine) -> list[tuple] | None:
+def verify_machine(sf: ShieldFile, mm: MealyMachine) -> list | None:
     """Explore the machine from its start over every proposal, against the explicit gridworld
     and the explicit automata of the file's spec.
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from mbds_formal.envs.abstraction import (
     Group,
@@ -93,13 +93,16 @@ def _tables(sh: KStepShield, query_vars: Sequence[str]) -> _Tables:
     return hit
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True)
 class GroupShield:
     """A k-step shield for a group of agents, in global terms.
 
     Queries take the group's global state and ``memory``: the automaton states of the
     carried monitor obligations (:attr:`monitors`, in that order), as the scheme tracks
     them.
+
+    Two group shields are equal when they are the same k-step shield anchored at the same
+    group state (the closed-loop checker dedupes scheme states on that).
 
     Attributes:
         group: the agents (global ids, sorted).
@@ -110,10 +113,11 @@ class GroupShield:
     """
 
     group: Group
-    view: LocalView
+    view: LocalView = field(compare=False)
     shield: KStepShield
     anchor: State
-    monitors: tuple[int, ...] = ()
+    monitors: tuple[int, ...] = field(default=(), compare=False)
+    _tables: _Tables | None = field(default=None, compare=False, repr=False)
 
     @property
     def obligations(self) -> list[Obligation]:
@@ -121,7 +125,11 @@ class GroupShield:
         return self.shield.game.obligations
 
     def _tab(self) -> _Tables:
-        return _tables(self.shield, self.view.query_vars)
+        tab = self._tables
+        if tab is None:  # kept on the object: the lookup is on the hot path
+            tab = _tables(self.shield, self.view.query_vars)
+            object.__setattr__(self, "_tables", tab)
+        return tab
 
     def memo(self) -> dict:
         """A scratch memo that lives as long as the k-step shield (shared by every

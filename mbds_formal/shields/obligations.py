@@ -52,7 +52,9 @@ from mbds_formal.ltl.ast import (
 )
 from mbds_formal.ltl.classify import check_safety, conjuncts, gr1_kind
 from mbds_formal.ltl.spec import Spec
+from mbds_formal.symbolic.backend import new_manager
 from mbds_formal.symbolic.care import care_set
+from mbds_formal.symbolic.context import SymbolicContext
 
 __all__ = [
     "Obligation",
@@ -283,6 +285,15 @@ def compile_spec(
             column=a.pos.col,
         )
     obligations: list[Obligation] = []
+    shared: list[SymbolicContext] = []
+
+    def scratch() -> SymbolicContext:
+        # one small manager for every care set and implication check of the spec (a fresh
+        # default manager per instance cost more than the checks themselves)
+        if not shared:
+            shared.append(SymbolicContext(bdd=new_manager(memory_estimate=64 << 20)))
+        return shared[0]
+
     for g in spec.guarantees():
         try:
             check_safety(g.formula, file=file)
@@ -297,9 +308,9 @@ def compile_spec(
         seen: dict[Group, int] = {}
         for inst in _merged_invariants(instances(g.formula), owner):
             names = variables_of(inst)
-            for a in atoms(inst):
-                for n in sorted(variables_of(a)):
-                    p = _position(a, g.pos)
+            for atom in atoms(inst):
+                for n in sorted(variables_of(atom)):
+                    p = _position(atom, g.pos)
                     if n not in owner:
                         known = ", ".join(sorted(owner, key=lambda v: (len(v), v))[:6])
                         raise ShieldError(
@@ -322,7 +333,7 @@ def compile_spec(
                         )
             agents = tuple(sorted({owner[n] for n in names}))
             inst_atoms = atoms(inst)
-            aut = translate(inst, care=care_set(inst_atoms, domains))
+            aut = translate(inst, care=care_set(inst_atoms, domains, context=scratch()))
             if not agents and aut.sink is None:
                 continue  # a constant true instance
             if not agents:
@@ -342,7 +353,9 @@ def compile_spec(
                 shape or "", "monitor"
             )  # type: ignore[assignment]
             variables = tuple(sorted(names))
-            implied = builtin and kind == "invariant" and _implied(abstraction, agents, inst)
+            implied = (
+                builtin and kind == "invariant" and _implied(abstraction, agents, inst, scratch())
+            )
             obligations.append(
                 Obligation(
                     index=len(obligations),
@@ -367,12 +380,11 @@ def _dom(d: object) -> str:
     return f"{lo}..{hi}" if lo is not None else str(d)
 
 
-def _implied(abstraction: FiniteAbstraction, agents: Group, inst: Formula) -> bool:
+def _implied(
+    abstraction: FiniteAbstraction, agents: Group, inst: Formula, ctx: SymbolicContext
+) -> bool:
     """Whether the abstraction's safety predicate on ``agents`` implies the invariant."""
-    from mbds_formal.symbolic.context import SymbolicContext
-
     assert isinstance(inst, UnOp)
-    ctx = SymbolicContext()
     try:
         abstraction.declare(ctx, agents)
         names = [n for i in agents for n, _ in abstraction.state_variables(i)]

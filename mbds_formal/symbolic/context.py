@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any, Literal, TypeAlias
 
 from mbds_formal.errors import GameError
+from mbds_formal.limits import MAX_DOMAIN
 from mbds_formal.ltl.ast import (
     AP,
     Arith,
@@ -40,6 +41,7 @@ from mbds_formal.ltl.ast import (
     Term,
     UnOp,
     Var,
+    fold,
 )
 from mbds_formal.symbolic.backend import BackendName, BDDManager, BDDNode, new_manager
 
@@ -139,6 +141,7 @@ class SymbolicContext:
         self._inv: dict[tuple[str, bool], BDDNode] = {}
         self._prime_map: dict[str, str] = {}
         self._unprime_map: dict[str, str] = {}
+        self._cases: dict[tuple[str, bool], dict[Value, BDDNode]] = {}
 
     # ------------------------------------------------------------ declaration
     def declare(self, name: str, domain: Domain, owner: VarOwner = "sys") -> FDVar:
@@ -151,6 +154,14 @@ class SymbolicContext:
             raise GameError(f"empty domain {domain.lo}..{domain.hi} for {name}")
         if isinstance(domain, EnumDomain) and not domain.values:
             raise GameError(f"empty enum domain for {name}")
+        if isinstance(domain, IntRange) and MAX_DOMAIN.exceeded(domain.hi - domain.lo + 1):
+            raise GameError(
+                MAX_DOMAIN.message(
+                    f"the domain {domain.lo}..{domain.hi} of {name} "
+                    f"({domain.hi - domain.lo + 1} values)"
+                ),
+                hint=MAX_DOMAIN.hint,
+            )
         if isinstance(domain, BoolDomain):
             bits: tuple[str, ...] = (name,)
         else:
@@ -320,30 +331,49 @@ class SymbolicContext:
         Supported: ``true/false``, atomic propositions naming boolean variables,
         comparisons ``Cmp`` over terms with ``+ -``, ``! & | -> <-> xor``, and
         ``X`` applied to such a formula (or a name ending in ``'``) for the
-        next-state copy.
+        next-state copy. The formula is walked without recursion, so a line of a
+        game file may be as long as it likes.
 
         Raises:
             GameError: unknown variable, type mismatch, nested ``X``, or a
                 temporal operator other than one ``X``.
         """
+        return fold((f, primed), self._compile_children, self._compile_combine)
+
+    @staticmethod
+    def _compile_children(item: tuple[Any, bool]) -> list[tuple[Any, bool]]:
+        f, primed = item
+        if isinstance(f, Not):
+            return [(f.arg, primed)]
+        if isinstance(f, BinOp):
+            return [(f.lhs, primed), (f.rhs, primed)]
+        if isinstance(f, UnOp) and f.op == "X":
+            if primed:
+                raise GameError("nested X: only one step of look-ahead is allowed", **_where(f))
+            return [(f.arg, True)]
+        if isinstance(f, Const | AP | Var | Cmp):
+            return []
+        raise GameError(
+            f"{type(f).__name__} is not allowed in a state or transition formula", **_where(f)
+        )
+
+    def _compile_combine(self, item: tuple[Any, bool], args: list[BDDNode]) -> BDDNode:
+        f, primed = item
         bdd = self.bdd
         if isinstance(f, Const):
             return bdd.true if f.value else bdd.false
-        if isinstance(f, AP):
+        if isinstance(f, AP | Var):  # a Var here is a boolean variable used as a formula
             name, pr = self._split_prime(f.name, primed, f)
             v = self._get(name)
             if not isinstance(v.domain, BoolDomain):
                 raise GameError(f"{name} is not boolean; compare it with a value", **_where(f))
             return bdd.var(v.pbits[0] if pr else v.bits[0])
-        if isinstance(f, Var):  # a boolean variable used as a formula
-            return self.compile(AP(f.name, f.pos), primed=primed)
         if isinstance(f, Cmp):
             return self._compile_cmp(f, primed)
         if isinstance(f, Not):
-            return ~self.compile(f.arg, primed=primed)
+            return ~args[0]
         if isinstance(f, BinOp):
-            a = self.compile(f.lhs, primed=primed)
-            b = self.compile(f.rhs, primed=primed)
+            a, b = args
             if f.op == "&":
                 return a & b
             if f.op == "|":
@@ -357,13 +387,7 @@ class SymbolicContext:
             raise GameError(
                 f"temporal operator {f.op} in a state or transition formula", **_where(f)
             )
-        if isinstance(f, UnOp) and f.op == "X":
-            if primed:
-                raise GameError("nested X: only one step of look-ahead is allowed", **_where(f))
-            return self.compile(f.arg, primed=True)
-        raise GameError(
-            f"{type(f).__name__} is not allowed in a state or transition formula", **_where(f)
-        )
+        return args[0]  # X: the argument compiled over the primed bits
 
     def _split_prime(self, name: str, primed: bool, node: object) -> tuple[str, bool]:
         if name.endswith("'"):
@@ -374,27 +398,46 @@ class SymbolicContext:
 
     def term_cases(self, t: Term, *, primed: bool = False) -> dict[Value, BDDNode]:
         """A term as a map value -> BDD of the condition under which the term has that value."""
+        return fold((t, primed), self._term_children, self._term_combine)
+
+    @staticmethod
+    def _term_children(item: tuple[Any, bool]) -> list[tuple[Any, bool]]:
+        t, primed = item
+        if isinstance(t, Arith):
+            return [(t.lhs, primed), (t.rhs, primed)]
+        if isinstance(t, UnOp) and t.op == "X":
+            if primed:
+                raise GameError("nested X", **_where(t))
+            return [(t.arg, True)]
+        return []
+
+    def _term_combine(
+        self, item: tuple[Any, bool], args: list[dict[Value, BDDNode]]
+    ) -> dict[Value, BDDNode]:
+        t, primed = item
         bdd = self.bdd
         if isinstance(t, Int):
             return {t.value: bdd.true}
         if isinstance(t, EnumLit):
             if t.name in self.vars and isinstance(self.vars[t.name].domain, BoolDomain):
-                return self.term_cases(Var(t.name, t.pos), primed=primed)
+                return self._term_combine((Var(t.name, t.pos), primed), [])
             return {t.name: bdd.true}
         if isinstance(t, Var):
             name, pr = self._split_prime(t.name, primed, t)
             if name not in self.vars:
                 # an identifier that is no variable may be an enum value
                 return {name: bdd.true}
-            v = self.vars[name]
-            bits = v.pbits if pr else v.bits
-            out: dict[Value, BDDNode] = {}
-            for code, val in enumerate(v.values()):
-                out[int(val) if isinstance(val, bool) else val] = self._code(bits, code)
-            return out
+            hit = self._cases.get((name, pr))
+            if hit is None:  # built once per variable and copy: the big domains cost
+                v = self.vars[name]
+                bits = v.pbits if pr else v.bits
+                hit = {}
+                for code, val in enumerate(v.values()):
+                    hit[int(val) if isinstance(val, bool) else val] = self._code(bits, code)
+                self._cases[(name, pr)] = hit
+            return hit
         if isinstance(t, Arith):
-            a = self.term_cases(t.lhs, primed=primed)
-            b = self.term_cases(t.rhs, primed=primed)
+            a, b = args
             res: dict[Value, BDDNode] = {}
             for x, ux in a.items():
                 for y, uy in b.items():
@@ -404,9 +447,7 @@ class SymbolicContext:
                     res[z] = res.get(z, bdd.false) | (ux & uy)
             return res
         if isinstance(t, UnOp) and t.op == "X":
-            if primed:
-                raise GameError("nested X", **_where(t))
-            return self.term_cases(t.arg, primed=True)  # type: ignore[arg-type]
+            return args[0]
         raise GameError(f"{type(t).__name__} is not a term", **_where(t))
 
     def _compile_cmp(self, f: Cmp, primed: bool) -> BDDNode:
@@ -419,6 +460,27 @@ class SymbolicContext:
             raise GameError("comparison of an enum value with a number", **_where(f))
         if True in kinds and f.op not in ("=", "!="):
             raise GameError(f"enum values are not ordered; {f.op} is not allowed", **_where(f))
+        if f.op in ("=", "!=") and len(b) == 1 and isinstance(f.lhs, Var):
+            # var = c, var != c: one code, not one disjunct per value of a big domain
+            ((y, uy),) = b.items()
+            if uy == bdd.true:
+                name, pr = self._split_prime(f.lhs.name, primed, f.lhs)
+                if name in self.vars:
+                    hit = a[y] if y in a else bdd.false
+                    return hit if f.op == "=" else self.invariant([name], primed=pr) & ~hit
+        if f.op in ("=", "!=") and isinstance(f.lhs, Var) and isinstance(f.rhs, Var):
+            # x = y over one domain: equal bits (linear), not one disjunct per value pair
+            nx, px = self._split_prime(f.lhs.name, primed, f.lhs)
+            ny, py = self._split_prime(f.rhs.name, primed, f.rhs)
+            vx, vy = self.vars.get(nx), self.vars.get(ny)
+            if vx is not None and vy is not None and vx.domain == vy.domain:
+                same = bdd.true
+                for bx, by in zip(
+                    vx.pbits if px else vx.bits, vy.pbits if py else vy.bits, strict=True
+                ):
+                    same &= bdd.apply("<->", bdd.var(bx), bdd.var(by))
+                both = self.invariant([nx], primed=px) & self.invariant([ny], primed=py)
+                return both & (same if f.op == "=" else ~same)
         u = bdd.false
         for x, ux in a.items():
             for y, uy in b.items():

@@ -260,3 +260,19 @@ def test_unknown_backend() -> None:
 
     with pytest.raises(BackendError, match="unknown"):
         translate(a, backend="ltl3ba")  # type: ignore[arg-type]
+
+
+def test_deeply_nested_labels_and_guards_read_without_recursion():
+    from mbds_formal.automata import from_json, read_hoa, to_json, translate
+    from mbds_formal.ltl import parse_formula
+
+    deep = "(" * 3000 + "!" * 3001 + "0" + ")" * 3000
+    hoa = (
+        'HOA: v1\nStates: 1\nStart: 0\nAP: 1 "a"\nacc-name: all\nAcceptance: 0 t\n'
+        f"--BODY--\nState: 0\n[{deep} & (0 | !0)] 0\n--END--\n"
+    )
+    aut = read_hoa(hoa)
+    assert aut.num_states == 2  # G !a: one live state and the sink
+    doc = json.loads(to_json(translate(parse_formula("G a"))))
+    doc["edges"] = [[s, "(" * 3000 + g + ")" * 3000, d] for s, g, d in doc["edges"]]
+    assert from_json(json.dumps(doc)).num_states == 2

@@ -25,3 +25,25 @@ def test_replace_section_keeps_other_sections(tmp_path):
     assert "new a" in text and "old a" not in text and "old b" in text and "intro" in text
     replace_section(str(doc), "C", "c body")
     assert doc.read_text().rstrip().endswith("c body")
+
+
+def test_shield_bench_reports_every_row_as_it_completes():
+    from mbds_formal.bench.shields import run_shield_bench
+
+    seen: list[tuple[str, int]] = []
+    res = run_shield_bench(
+        size=8,
+        agents=(2,),
+        k=1,
+        steps=2,
+        timeout=30,
+        ks=(1,),
+        group_sizes=(1, 2),
+        schemes=("dynamic", "central"),
+        query_agents=(2,),
+        specs=[],
+        on_row=lambda table, row, total: seen.append((table, total)),
+    )
+    rows = sum(len(v) for v in res.values())
+    assert len(seen) == rows == 6 and {t for _, t in seen} == {6}
+    assert [t for t, _ in seen] == ["query", "recompute", "recompute", *["scaling"] * 3]

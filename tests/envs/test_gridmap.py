@@ -69,3 +69,11 @@ def test_errors_have_positions(text, line, col, what):
 def test_unknown_map_name():
     with pytest.raises(FormatError, match="ISR, MIT, Pentagon, SUNY"):
         load_map("Nowhere")
+
+
+def test_builtin_map_names_are_case_insensitive(tmp_path, monkeypatch):
+    assert load_map("isr").name == "ISR" and load_map("PENTAGON").name == "Pentagon"
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "isr").write_bytes(b"\xff\xfe binary")  # a file of that name wins
+    with pytest.raises(FormatError, match="UTF-8"):
+        load_map("isr")

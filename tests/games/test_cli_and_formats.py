@@ -187,3 +187,22 @@ def test_genbuf_2_strategy_model_checked():
     assert check_strategy(strat, max_nodes=20_000) == []
     graph = enumerate_strategy(strat)
     assert graph.number_of_nodes() > 0
+
+
+def test_structured_parentheses_are_linear_and_deep():
+    import time
+
+    t0 = time.perf_counter()
+    line = "(" * 3000 + "x' = 1" + ")" * 3000 + " & " + "!" * 3001 + "(x + 1 = 2)"
+    game = parse_structuredslugs(f"[OUTPUT]\nx:0...3\n[SYS_TRANS]\n{line}\n")
+    assert game.ctx.count(game.sys_trans[0], ["x"]) >= 1
+    assert time.perf_counter() - t0 < 5  # was exponential in the nesting depth
+
+
+@pytest.mark.parametrize(
+    "text", ["", "# nothing\n", "[SYS_INIT]\n1\n", "[INPUT]\n[OUTPUT]\n[SYS_TRANS]\n1\n"]
+)
+def test_games_without_variables_are_refused(text):
+    for parse in (parse_slugsin, parse_structuredslugs):
+        with pytest.raises(FormatError, match="no \\[INPUT\\] or \\[OUTPUT\\] variable"):
+            parse(text, filename="g")

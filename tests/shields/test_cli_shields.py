@@ -18,8 +18,9 @@ def test_synth_inspect_check_central(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "machine 0: agents [0, 1]" in text and "per agent" in text
     assert (tmp_path / "s.dot").read_text().startswith("digraph")
-    assert main(["check", str(out)]) == 0
-    assert "answered safely" in capsys.readouterr().out
+    assert main(["check", str(out), "--depth", "3"]) == 0
+    text = capsys.readouterr().out
+    assert "answered safely" in text and "within 3 steps (not exhaustive" in text
 
 
 def test_spec_that_does_not_fit_is_a_positioned_error(tmp_path, capsys):

@@ -13,10 +13,10 @@ from hypothesis.stateful import initialize, rule
 from mbds_formal.envs.abstraction import joint_actions
 from mbds_formal.envs.gridmap import parse_map
 from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbstraction
+from mbds_formal.envs.gridworld_local import LocalGridAbstraction
 from mbds_formal.errors import ShieldError
 from mbds_formal.shields.centralized import CentralizedShielding
 from mbds_formal.shields.check import check_shielding
-from mbds_formal.envs.gridworld_local import LocalGridAbstraction
 from mbds_formal.shields.dynamic import DynamicShielding, cluster_agents
 from mbds_formal.shields.kstep import ShieldGame
 from tests.shields.helpers import (
@@ -140,8 +140,8 @@ def test_border_pair_passes_under_dynamic_shielding():
 def test_local_abstraction_matches_explicit_solver():
     """The local game (domains = the cells reachable in k moves, plus each agent's last move)
     against the reference solver, and against the global gridworld shield."""
-    from mbds_formal.games.explicit import explicit_bounded_safety
     from mbds_formal.envs.gridworld_local import reachable_cells
+    from mbds_formal.games.explicit import explicit_bounded_safety
 
     grid = parse_map("grid\n....\n.#..\n....\n")
     base = GridworldAbstraction(grid, 2)
