@@ -72,20 +72,13 @@ from mbds_formal.envs.abstraction import (
     State,
     all_agents,
 )
-from mbds_formal.errors import ShieldError
+from mbds_formal.errors import GameError, ShieldError
 from mbds_formal.games.arena import GR1Game
 from mbds_formal.games.safety import safety_winning
 from mbds_formal.ltl.ast import (
-    AP,
-    BinOp,
     BoolDomain,
-    Bounded,
-    Cmp,
-    Const,
     Formula,
     IntRange,
-    Not,
-    UnOp,
 )
 from mbds_formal.ltl.spec import Spec
 from mbds_formal.shields.obligations import CompiledSpec, Memory, Obligation, compile_spec
@@ -233,7 +226,8 @@ def compile_formula(
     *,
     primed: bool = False,
 ) -> BDDNode:
-    """A state or one-step formula as a BDD, its atoms compiled by ``atom(a, primed)``.
+    """A state or one-step formula as a BDD, its atoms compiled by ``atom(a, primed)``
+    (:meth:`SymbolicContext.compile` with an atom hook).
 
     The abstraction decides what an atom means (:func:`atom_compiler`): a local group
     abstraction maps the spec's global variables onto its own.
@@ -241,31 +235,10 @@ def compile_formula(
     Raises:
         ShieldError: a temporal operator other than one ``X``.
     """
-    bdd = ctx.bdd
-    if isinstance(f, Const):
-        return bdd.true if f.value else bdd.false
-    if isinstance(f, AP | Cmp):
-        return atom(f, primed)
-    if isinstance(f, Not):
-        return ~compile_formula(ctx, f.arg, atom, primed=primed)
-    if isinstance(f, BinOp) and f.op in ("&", "|", "->", "<->", "xor"):
-        a = compile_formula(ctx, f.lhs, atom, primed=primed)
-        b = compile_formula(ctx, f.rhs, atom, primed=primed)
-        if f.op == "&":
-            return a & b
-        if f.op == "|":
-            return a | b
-        if f.op == "->":
-            return ~a | b
-        return bdd.apply("<->" if f.op == "<->" else "xor", a, b)
-    if isinstance(f, UnOp) and f.op == "X" and not primed:
-        return compile_formula(ctx, f.arg, atom, primed=True)
-    if isinstance(f, Bounded) and f.op == "X" and f.lo == f.hi and f.lo <= 1:
-        if f.lo == 0:
-            return compile_formula(ctx, f.arg, atom, primed=primed)
-        if not primed:
-            return compile_formula(ctx, f.arg, atom, primed=True)
-    raise ShieldError(f"not a state or one-step formula: {type(f).__name__}")
+    try:
+        return ctx.compile(f, primed=primed, atom=atom)
+    except GameError as e:
+        raise ShieldError(f"not a state or one-step formula: {e.message}") from None
 
 
 def atom_compiler(

@@ -18,7 +18,7 @@ so no solver ever produces such a pattern (the trap omega documents for its
 from __future__ import annotations
 
 import operator
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, TypeAlias
 
@@ -29,6 +29,7 @@ from mbds_formal.ltl.ast import (
     Arith,
     BinOp,
     BoolDomain,
+    Bounded,
     Cmp,
     Const,
     Domain,
@@ -325,20 +326,38 @@ class SymbolicContext:
         return int(self.bdd.count(u, nvars=len(care)))
 
     # ------------------------------------------------------------ compilation
-    def compile(self, f: Formula | Term, *, primed: bool = False) -> BDDNode:
+    def compile(
+        self,
+        f: Formula | Term,
+        *,
+        primed: bool = False,
+        atom: Callable[[Formula, bool], BDDNode] | None = None,
+    ) -> BDDNode:
         """Compile a propositional formula over atoms to a BDD.
 
         Supported: ``true/false``, atomic propositions naming boolean variables,
         comparisons ``Cmp`` over terms with ``+ -``, ``! & | -> <-> xor``, and
-        ``X`` applied to such a formula (or a name ending in ``'``) for the
-        next-state copy. The formula is walked without recursion, so a line of a
-        game file may be as long as it likes.
+        ``X`` (or ``X[1]``) applied to such a formula (or a name ending in ``'``)
+        for the next-state copy. The formula is walked without recursion, so a line
+        of a game file may be as long as it likes. ``atom(a, primed)``, if given,
+        compiles every atom (``AP``, ``Cmp``) instead: a local abstraction maps a
+        spec's global variables onto its own that way.
 
         Raises:
             GameError: unknown variable, type mismatch, nested ``X``, or a
                 temporal operator other than one ``X``.
         """
-        return fold((f, primed), self._compile_children, self._compile_combine)
+        if atom is None:
+            return fold((f, primed), self._compile_children, self._compile_combine)
+        hook = atom
+
+        def combine(item: tuple[Any, bool], args: list[BDDNode]) -> BDDNode:
+            g, pr = item
+            if isinstance(g, AP | Cmp):
+                return hook(g, pr)
+            return self._compile_combine(item, args)
+
+        return fold((f, primed), self._compile_children, combine)
 
     @staticmethod
     def _compile_children(item: tuple[Any, bool]) -> list[tuple[Any, bool]]:
@@ -347,10 +366,14 @@ class SymbolicContext:
             return [(f.arg, primed)]
         if isinstance(f, BinOp):
             return [(f.lhs, primed), (f.rhs, primed)]
-        if isinstance(f, UnOp) and f.op == "X":
+        if isinstance(f, UnOp) and f.op == "X" or (
+            isinstance(f, Bounded) and f.op == "X" and f.lo == f.hi == 1
+        ):
             if primed:
                 raise GameError("nested X: only one step of look-ahead is allowed", **_where(f))
             return [(f.arg, True)]
+        if isinstance(f, Bounded) and f.op == "X" and f.lo == f.hi == 0:
+            return [(f.arg, primed)]
         if isinstance(f, Const | AP | Var | Cmp):
             return []
         raise GameError(
