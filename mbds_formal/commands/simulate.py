@@ -58,7 +58,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("spec", metavar="SPEC_OR_SHIELD", help="spec file, 'builtin', or shield file")
     p.add_argument("--map", help="ISR, MIT, Pentagon, SUNY or a .map file (default ISR)")
-    p.add_argument("--agents", type=int, help="number of agents (default 2)")
+    p.add_argument("--agents", type=int, help="number of agents (default 4)")
     p.add_argument("--scheme", choices=SCHEMES, help="shielding scheme (default central)")
     p.add_argument("--k", type=int, help="look-ahead horizon (default 3)")
     p.add_argument("--duration", type=int, help="steps a shield is used (default k)")
@@ -164,7 +164,7 @@ def _setup(args: argparse.Namespace) -> _Setup:
     if Path(args.spec).suffix in (".json", ".npz"):
         return _from_shield_file(args)
     grid = load_map(args.map or "ISR")
-    agents = 2 if args.agents is None else args.agents
+    agents = 4 if args.agents is None else args.agents
     k = 3 if args.k is None else args.k
     if args.spec == "builtin":
         shield_spec, monitor_spec = None, _builtin_spec(grid, agents)

@@ -65,7 +65,7 @@ def test_trace_format(capsys, tmp_path):
 
 def test_seeded_and_stdout(capsys, tmp_path):
     argv = ["simulate", REPO / "specs/gridworld/doorway_mutex.ltl", "--proposals", "adversarial"]
-    argv += ["--steps", 30, "--seed", 4]
+    argv += ["--agents", 2, "--steps", 30, "--seed", 4]
     code, out, err = run(capsys, *argv, "--trace", "-")
     assert code == 0, err
     assert "no violation in 30 steps" in err  # the verdict goes to stderr with --trace -
@@ -100,6 +100,7 @@ def test_library_no_shield_violates_shield_does_not(capsys, tmp_path, spec):
 def test_library_other_schemes(capsys, tmp_path, spec, scheme):
     trace = tmp_path / "t.jsonl"
     argv = ["simulate", spec, "--scheme", scheme, "--k", 3, "--duration", 1, "--steps", 100]
+    argv += ["--agents", 2]
     code, out, err = run(capsys, *argv, "--proposals", "adversarial", "--trace", trace)
     multi = spec.stem in ("doorway_mutex", "handover")
     if scheme == "factored" and multi:  # refused, positioned: the spec spans regions
@@ -113,7 +114,7 @@ def test_library_other_schemes(capsys, tmp_path, spec, scheme):
 def test_random_no_shield_exit_1(capsys, tmp_path):
     trace = tmp_path / "t.jsonl"
     spec = REPO / "specs/gridworld/collision.ltl"
-    argv = ["simulate", spec, "--steps", 300, "--trace", trace, "--no-shield"]
+    argv = ["simulate", spec, "--agents", 2, "--steps", 300, "--trace", trace, "--no-shield"]
     code, out, _ = run(capsys, *argv)
     assert code == 1
     assert out.startswith(f"{spec}:11:11: t=") and "no_collision[0,1] violated" in out
@@ -124,7 +125,8 @@ def test_greedy_reaches_the_goals(capsys, tmp_path):
     room = tmp_path / "room.map"
     room.write_text(ROOM_MAP)
     trace = tmp_path / "t.jsonl"
-    argv = ["simulate", "builtin", "--map", room, "--steps", 6, "--proposals", "greedy"]
+    argv = ["simulate", "builtin", "--map", room, "--agents", 2, "--steps", 6]
+    argv += ["--proposals", "greedy"]
     code, _, err = run(capsys, *argv, "--trace", trace)
     assert code == 0, err
     recs = lines(trace)
@@ -137,6 +139,7 @@ def test_shield_error_is_recorded_and_stops(capsys, tmp_path):
     # a 1-step shield lets an agent into the dwell corridor where it is then trapped
     trace = tmp_path / "t.jsonl"
     argv = ["simulate", REPO / "specs/gridworld/bounded_dwell.ltl", "--proposals", "adversarial"]
+    argv += ["--agents", 2]
     argv += ["--k", 1, "--duration", 1, "--steps", 200, "--seed", 0, "--trace", trace]
     code, out, err = run(capsys, *argv)
     recs = lines(trace)
