@@ -29,6 +29,9 @@ from mbds_formal.commands.common import (
 )
 from mbds_formal.errors import MbdsError
 
+CORPUS = Path(__file__).resolve().parents[2] / "solvers" / "corpus"
+"""The GR(1) corpus kept in the repository (provenance in its README)."""
+
 __all__ = ["add_parser", "run", "replace_section"]
 
 
@@ -59,10 +62,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="GR(1) engine vs omega (and slugs)",
         description="Our GR(1) engine against omega 0.4.0 (pip install -e '.[bench]') and, "
         "when a slugs binary is on PATH, slugs, one subprocess per instance and tool. "
-        "Over the whole corpus (../shared/data/gr1) this takes more than 30 minutes: "
+        "Over the whole corpus (solvers/corpus, the default) this takes more than 30 minutes: "
         "start with --only and a smaller --timeout, e.g. --only 'genbuf_[0-9]$' --timeout 30.",
     )
-    pg.add_argument("dir", help="folder of .slugsin instances")
+    pg.add_argument(
+        "dir",
+        nargs="?",
+        default=str(CORPUS),
+        help="folder of .slugsin instances (default: the repository's solvers/corpus)",
+    )
     pg.add_argument("--only", metavar="REGEX", help="only the instances whose names match")
     pg.add_argument(
         "--timeout", type=positive_float, default=120.0, help="seconds per instance and tool"

@@ -22,7 +22,7 @@ from mbds_formal.games.strategy import (
 )
 from mbds_formal.games.structured import parse_structuredslugs
 
-from .conftest import shared_gr1_dir
+from .conftest import corpus_dir
 from .test_slugs import BASIC
 
 UNREAL = """\
@@ -177,9 +177,7 @@ def test_counter_trace_and_env_attractor(backend):
 
 
 def test_genbuf_2_strategy_model_checked():
-    path = shared_gr1_dir() / "genbuf_2.slugsin"
-    if not path.exists():
-        pytest.skip("corpus not present")
+    path = corpus_dir() / "genbuf_2.slugsin"
     from mbds_formal.games.slugs import read_slugsin
 
     res = solve_gr1(read_slugsin(path))

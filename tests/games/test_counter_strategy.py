@@ -28,7 +28,7 @@ from mbds_formal.games.slugs import parse_slugsin
 from mbds_formal.ltl.ast import AP, Arith, BinOp, BoolDomain, Cmp, Const, Int, IntRange, Not, Var
 from tests.games.gamegen import VARS_FULL, VARS_SMALL, _atoms, _formulas, game_specs
 
-from .conftest import BACKENDS, shared_gr1_dir
+from .conftest import BACKENDS, corpus_dir
 
 SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
 
@@ -349,9 +349,7 @@ def test_realizable_and_empty(backend):
 
 def test_genbuf_without_assumptions():
     """genbuf_5 without its environment liveness: the environment idles and blocks a goal."""
-    path = shared_gr1_dir() / "genbuf_5.slugsin"
-    if not path.exists():
-        pytest.skip("corpus not present")
+    path = corpus_dir() / "genbuf_5.slugsin"
     text = path.read_text()
     head, rest = text.split("[ENV_LIVENESS]")
     game = parse_slugsin(head + "[SYS_LIVENESS]" + rest.split("[SYS_LIVENESS]")[1])

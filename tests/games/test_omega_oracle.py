@@ -21,7 +21,7 @@ from mbds_formal.games.gr1 import solve_gr1
 from mbds_formal.games.slugs import write_slugsin
 from tests.games.gamegen import game_specs
 
-from .conftest import shared_gr1_dir
+from .conftest import corpus_dir
 
 ogr1 = pytest.importorskip("omega.games.gr1", reason="omega is in the bench extra")
 
@@ -45,9 +45,7 @@ def test_gr1_matches_omega(spec):
 
 @pytest.mark.parametrize("name", ["jcss12_2", "genbuf_5", "synt15_5"])
 def test_corpus_winning_region_matches_omega(name):
-    path = shared_gr1_dir() / f"{name}.slugsin"
-    if not path.exists():
-        pytest.skip("../shared/data/gr1 not present")
+    path = corpus_dir() / f"{name}.slugsin"
     aut, game = omega_automaton(path.read_text(encoding="utf-8"), filename=str(path))
     z, ok = _omega(aut)
     res = solve_gr1(game)

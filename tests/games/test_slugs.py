@@ -13,12 +13,12 @@ from mbds_formal.games.slugs import parse_slugsin, read_slugsin, write_slugsin
 from mbds_formal.games.strategy import check_strategy, extract_strategy
 from tests.games.gamegen import game_specs
 
-from .conftest import BACKENDS, shared_gr1_dir
+from .conftest import BACKENDS, corpus_dir, shared_gr1_dir
 
-CORPUS = sorted(shared_gr1_dir().glob("*.slugsin"))
+CORPUS = sorted(corpus_dir().glob("*.slugsin"))
 SMALL = ["jcss12_2", "genbuf_5", "synt15_5"]
 
-needs_corpus = pytest.mark.skipif(not CORPUS, reason="../shared/data/gr1 not present")
+needs_corpus = pytest.mark.skipif(not CORPUS, reason="solvers/corpus is empty")
 
 
 @needs_corpus
@@ -39,7 +39,7 @@ def test_corpus_parses(path):
 def test_small_corpus_realizable(name, backend):
     if backend not in BACKENDS:
         pytest.skip(f"{backend} not available")
-    game = read_slugsin(shared_gr1_dir() / f"{name}.slugsin", backend)
+    game = read_slugsin(corpus_dir() / f"{name}.slugsin", backend)
     res = solve_gr1(game, reorder="first" if backend == "cudd" else "never")
     assert res.realizable
     assert res.complete
@@ -138,9 +138,18 @@ def test_manifest_lists_the_corpus():
     manifest = json.loads(
         (Path(__file__).resolve().parents[2] / "solvers" / "gr1_corpus.json").read_text()
     )
-    assert {p.stem for p in CORPUS} <= set(manifest["instances"])
+    assert {p.stem for p in CORPUS} == set(manifest["instances"])
     for name in SMALL:
         assert manifest["instances"][name]["expected"] == "realizable"
+
+
+def test_corpus_is_the_reference_copy():
+    """Where the workspace's reference copy exists, the in-repo corpus is byte for byte it."""
+    ref = shared_gr1_dir()
+    if not ref.is_dir():
+        pytest.skip("no reference copy to compare with (a user's clone)")
+    for p in CORPUS:
+        assert p.read_bytes() == (ref / p.name).read_bytes(), p.name
 
 
 def test_goal_names_say_where_goals_were_written():
