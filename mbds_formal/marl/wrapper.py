@@ -74,7 +74,26 @@ class ShieldableEnv(Protocol):
     def abstract_state(self) -> State: ...
 
 
-class ShieldedParallelEnv(BaseParallelWrapper[str, Any, int]):
+class _Delegating(BaseParallelWrapper[str, Any, int]):
+    """A parallel wrapper whose agents and metadata are the wrapped environment's."""
+
+    @property
+    def possible_agents(self) -> list[str]:  # type: ignore[override]
+        """The wrapped environment's agents, in the abstraction's order."""
+        return list(self.env.possible_agents)
+
+    @property
+    def agents(self) -> list[str]:  # type: ignore[override]
+        """The wrapped environment's live agents."""
+        return list(self.env.agents)
+
+    @property
+    def metadata(self) -> dict[str, Any]:  # type: ignore[override]
+        """The wrapped environment's metadata."""
+        return dict(getattr(self.env, "metadata", {}))
+
+
+class ShieldedParallelEnv(_Delegating):
     """A :class:`ShieldableEnv` with a shielding scheme between agents and environment.
 
     Args:
@@ -137,22 +156,6 @@ class ShieldedParallelEnv(BaseParallelWrapper[str, Any, int]):
         self.total_interventions = 0
         self.last_executed: JointAction = ()
         self.monitor = _as_monitor(monitor, env)
-
-    # ------------------------------------------------------------ delegation
-    @property
-    def possible_agents(self) -> list[str]:  # type: ignore[override]
-        """The wrapped environment's agents, in the abstraction's order."""
-        return list(self.env.possible_agents)
-
-    @property
-    def agents(self) -> list[str]:  # type: ignore[override]
-        """The wrapped environment's live agents."""
-        return list(self.env.agents)
-
-    @property
-    def metadata(self) -> dict[str, Any]:  # type: ignore[override]
-        """The wrapped environment's metadata."""
-        return dict(getattr(self.env, "metadata", {}))
 
     def _frozen(self) -> tuple[bool, ...]:
         frozen = getattr(self.env, "frozen", None)
@@ -304,7 +307,7 @@ def _report(
             infos[a]["violations"] = monitor.involving(names, i)
 
 
-class MonitoredParallelEnv(BaseParallelWrapper[str, Any, int]):
+class MonitoredParallelEnv(_Delegating):
     """A :class:`ShieldableEnv` with a runtime monitor and no shield (the unshielded run).
 
     The environment steps the agents' actions unchanged; the monitor reads the
@@ -335,21 +338,6 @@ class MonitoredParallelEnv(BaseParallelWrapper[str, Any, int]):
             raise ShieldError("MonitoredParallelEnv needs a monitor (or a spec)")
         super().__init__(env)
         self.monitor: RuntimeMonitor = mon
-
-    @property
-    def possible_agents(self) -> list[str]:  # type: ignore[override]
-        """The wrapped environment's agents, in the abstraction's order."""
-        return list(self.env.possible_agents)
-
-    @property
-    def agents(self) -> list[str]:  # type: ignore[override]
-        """The wrapped environment's live agents."""
-        return list(self.env.agents)
-
-    @property
-    def metadata(self) -> dict[str, Any]:  # type: ignore[override]
-        """The wrapped environment's metadata."""
-        return dict(getattr(self.env, "metadata", {}))
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
