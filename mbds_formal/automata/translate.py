@@ -57,7 +57,7 @@ from mbds_formal.ltl.ast import (
     atoms,
     fold,
 )
-from mbds_formal.ltl.classify import check_safety
+from mbds_formal.ltl.classify import check_safety, nnf_children
 from mbds_formal.ltl.printer import to_string
 from mbds_formal.symbolic.backend import BDDManager, BDDNode, new_manager
 
@@ -91,23 +91,7 @@ class _NNF:
     def __call__(self, f: Formula, neg: bool = False) -> Formula:
         return fold((f, neg), self._children, self._combine, memo=self.memo)  # type: ignore[arg-type]
 
-    @staticmethod
-    def _children(item: tuple[Formula, bool]) -> list[tuple[Formula, bool]]:
-        f, neg = item
-        if isinstance(f, Not):
-            return [(f.arg, not neg)]
-        if isinstance(f, UnOp | Bounded):
-            return [(f.arg, neg)]
-        if isinstance(f, BinOp):
-            a, b = f.lhs, f.rhs
-            if f.op == "->":
-                return [(a, not neg), (b, neg)]
-            if f.op in ("<->", "xor"):
-                if (f.op == "<->") != neg:
-                    return [(a, False), (b, False), (a, True), (b, True)]
-                return [(a, False), (b, True), (a, True), (b, False)]
-            return [(a, neg), (b, neg)]
-        return []
+    _children = staticmethod(nnf_children)
 
     def _combine(self, item: tuple[Formula, bool], args: list[Formula]) -> Formula:
         f, neg = item

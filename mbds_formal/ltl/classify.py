@@ -24,6 +24,7 @@ from mbds_formal.ltl.printer import to_string
 
 __all__ = [
     "nnf",
+    "nnf_children",
     "is_syntactic_safety",
     "is_syntactic_guarantee",
     "check_safety",
@@ -54,7 +55,9 @@ def nnf(f: Formula) -> Formula:
 _Item = tuple[Formula, bool]  # a sub-formula and whether it is negated
 
 
-def _nnf_children(item: _Item) -> list[_Item]:
+def nnf_children(item: _Item) -> list[_Item]:
+    """The children of a (sub-formula, negated) item in the NNF walk: negations pushed
+    through ``!``, ``->``, ``<->`` and ``xor`` (shared with the translator's NNF)."""
     f, neg = item
     if isinstance(f, Not):
         return [(f.arg, not neg)]
@@ -106,7 +109,7 @@ def _nnf(f: Formula, neg: bool) -> Formula:
     # of a `<->` are not walked again (nested `<->` would be exponential otherwise);
     # distinct occurrences stay distinct nodes, which error positions rely on
     memo: dict = {}
-    return fold((f, neg), _nnf_children, _nnf_combine, memo=memo, key=lambda it: (id(it[0]), it[1]))
+    return fold((f, neg), nnf_children, _nnf_combine, memo=memo, key=lambda it: (id(it[0]), it[1]))
 
 
 def _first_bad(g: Formula, bad_unary: set[str], bad_binary: set[str]) -> Formula | None:
