@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
 from mbds_formal import __version__
@@ -31,6 +31,7 @@ COMMANDS = (
     "check",
     "simulate",
     "experiment",
+    "report",
     "bench",
 )
 """Sub-command modules under :mod:`mbds_formal.commands`, in help order."""
@@ -54,14 +55,30 @@ def build_parser() -> argparse.ArgumentParser:
     for name in COMMANDS:
         try:
             mod = importlib.import_module(f"mbds_formal.commands.{name}")
-        except ModuleNotFoundError as e:
-            if e.name == f"mbds_formal.commands.{name}":
-                continue  # a command not built yet is simply absent
-            raise
+        except ImportError as e:
+            # Never drop a command silently: it stays listed, and running it says why it
+            # cannot load (a missing optional dependency, a broken install), in one line.
+            p = sub.add_parser(name, help=f"(unavailable: {e})", add_help=False)
+            p.add_argument("rest", nargs=argparse.REMAINDER)
+            p.set_defaults(_run=_unavailable(name, e))
+            continue
         p = mod.add_parser(sub)
         p.set_defaults(_run=mod.run)
     document_defaults(parser)
     return parser
+
+
+def _unavailable(name: str, error: ImportError) -> Callable[[argparse.Namespace], int]:
+    """The runner of a command whose module failed to import: one line, exit 2."""
+    missing = f" (the module {error.name} is missing)" if error.name else ""
+
+    def run(args: argparse.Namespace) -> int:
+        raise MbdsError(
+            f"the command '{name}' cannot load: {error}{missing}; "
+            "reinstall mbds-formal (pip install -e .) or install the missing package"
+        )
+
+    return run
 
 
 def main(argv: Sequence[str] | None = None) -> int:

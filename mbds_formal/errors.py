@@ -19,6 +19,8 @@ __all__ = [
     "GameError",
     "ShieldError",
     "ExperimentError",
+    "AutomatonError",
+    "NotAFormulaError",
 ]
 
 
@@ -112,3 +114,15 @@ class ShieldError(MbdsError):
 
 class ExperimentError(MbdsError):
     """An experiment or environment is misconfigured (unknown method, bad placements, ...)."""
+
+
+class AutomatonError(MbdsError, ValueError):
+    """An automaton was handed letters it cannot read: a letter with an unknown atom, a
+    missing value, the wrong number of values, or outside its care set; or a care set over
+    variables that are not its atoms. (Also a ``ValueError``, which is what these were
+    before they were typed.)"""
+
+
+class NotAFormulaError(SpecError, TypeError):
+    """An object handed where a formula, a term or an atom is expected is none of these
+    (e.g. to the printer). (Also a ``TypeError``, which is what these were before.)"""

@@ -5,18 +5,23 @@
   not with Python's ``UnicodeDecodeError``.
 - :func:`atomic_write`: the data go to a temporary sibling renamed into place, so
   a failure never leaves a half-written file; the file gets the mode the user's
-  umask gives new files, and an error names the user's path, not the temporary.
+  umask gives new files, and an error names the user's path, not the temporary;
+  :func:`atomic_open` is the same as a ``with`` block, for output that is streamed.
+  The one atomic-write helper of the library.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
+from typing import IO, Any
 
 from mbds_formal.errors import FormatError, MbdsError
 
-__all__ = ["read_text", "atomic_write", "umask_mode"]
+__all__ = ["read_text", "atomic_write", "atomic_open", "umask_mode"]
 
 
 def read_text(
@@ -57,13 +62,15 @@ def umask_mode() -> int:
     return 0o666 & ~mask
 
 
-def atomic_write(data: str | bytes, out: str | Path) -> None:
-    """Write ``data`` to ``out`` atomically, with the mode of a newly created file.
+@contextlib.contextmanager
+def atomic_open(out: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
+    """A file to write ``out`` through, atomically: ``with atomic_open(p) as fh: ...``.
 
-    The data go to a temporary sibling that is renamed into place, so an error
-    never leaves a half-written file. The temporary file is created with mode
-    0600; it gets the mode the user's umask gives new files before the rename.
-    An error names ``out``, never the temporary file.
+    The data go to a temporary sibling that is renamed into place when the block
+    ends without an error, so an error (or Ctrl-C) never leaves a half-written
+    file. The temporary file is created with mode 0600; it gets the mode the
+    user's umask gives new files before the rename. An error names ``out``, never
+    the temporary file. ``mode`` is ``"w"`` (UTF-8 text) or ``"wb"``.
 
     Raises:
         OSError: with ``filename`` set to ``out`` (the folder does not exist, ...).
@@ -78,12 +85,9 @@ def atomic_write(data: str | bytes, out: str | Path) -> None:
     try:
         if hasattr(os, "fchmod"):  # POSIX
             os.fchmod(fd, umask_mode())
-        if isinstance(data, bytes):
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(data)
-        else:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(data)
+        encoding = None if "b" in mode else "utf-8"
+        with os.fdopen(fd, mode, encoding=encoding) as fh:
+            yield fh
         os.replace(tmp, path)
     except OSError as e:
         Path(tmp).unlink(missing_ok=True)
@@ -91,3 +95,14 @@ def atomic_write(data: str | bytes, out: str | Path) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write(data: str | bytes, out: str | Path) -> None:
+    """Write ``data`` to ``out`` atomically (:func:`atomic_open`), with the mode of a newly
+    created file.
+
+    Raises:
+        OSError: with ``filename`` set to ``out`` (the folder does not exist, ...).
+    """
+    with atomic_open(out, "wb" if isinstance(data, bytes) else "w") as fh:
+        fh.write(data)

@@ -1,4 +1,6 @@
-"""Shared pytest fixtures: where the reference data in ``../shared/data`` lives."""
+"""Shared pytest fixtures: the BDD backends every symbolic suite runs against, and where
+the optional reference data in ``../shared/data`` lives (a cross-check only: the tests a
+user's clone runs never need it)."""
 
 from __future__ import annotations
 
@@ -6,6 +8,18 @@ import os
 from pathlib import Path
 
 import pytest
+
+from mbds_formal.symbolic.backend import available_backends
+
+BACKENDS = available_backends()
+"""The BDD backends that import here, preferred first (``dd.cudd``, ``dd.autoref``)."""
+
+
+@pytest.fixture(params=BACKENDS)
+def backend(request: pytest.FixtureRequest) -> str:
+    """Each BDD backend in turn: a test that takes ``backend`` runs once per backend."""
+    return str(request.param)
+
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -5,11 +5,11 @@ deterministic :class:`SafetyAutomaton`; :mod:`.minimize` prunes, minimises and
 compares automata.
 """
 
+from .dfa import Edge, Guard, Letter, SafetyAutomaton, StateId, Valuation, atom_label
 from .dot import to_dot
 from .hoa import read_hoa, to_hoa
 from .jsonio import from_json, to_json
 from .minimize import bad_states, counterexample, equivalent, is_minimal, minimize, prune
-from .safety import Edge, Guard, Letter, SafetyAutomaton, StateId, Valuation, atom_label
 from .translate import translate
 
 __all__ = [

@@ -8,7 +8,7 @@ care letters outside the care set are used to shorten them).
 
 from __future__ import annotations
 
-from .safety import SafetyAutomaton, atom_label, guard_to_expr
+from .dfa import SafetyAutomaton, atom_label, guard_to_expr
 
 __all__ = ["to_dot"]
 

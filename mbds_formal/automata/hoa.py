@@ -22,12 +22,14 @@ import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from mbds_formal.errors import FormatError
-from mbds_formal.ltl.ast import AP, Atom
-from mbds_formal.symbolic.backend import BDDManager, BDDNode, new_manager
+from mbds_formal.errors import FormatError, SpecError
+from mbds_formal.ltl.ast import AP, Atom, Cmp
+from mbds_formal.ltl.parser import parse_formula
+from mbds_formal.symbolic.backend import BDDManager, BDDNode, drops_frames_on_error, new_manager
 
+from .dfa import SafetyAutomaton, atom_label, guard_to_expr
+from .labels import parse_label
 from .minimize import prune
-from .safety import SafetyAutomaton, atom_label, guard_to_expr
 
 __all__ = ["to_hoa", "read_hoa", "parse_atom_label"]
 
@@ -145,20 +147,42 @@ def _unquote(s: str) -> str:
 
 
 def parse_atom_label(name: str) -> Atom:
-    """The atom an HOA AP name stands for: a comparison if the LTL parser reads one, else an AP."""
-    try:
-        from mbds_formal.ltl.parser import parse_formula
-    except ImportError:
-        return AP(name)
+    """The atom an HOA AP name stands for: a comparison if the LTL parser reads one, else an AP.
+
+    A name that does not parse (``"a < "``), or parses as something else than one
+    comparison (``"x = 1 & y = 2"``), is a plain proposition of that name, as in Spot.
+    """
     if not any(op in name for op in ("=", "<", ">")):
         return AP(name)
     try:
         f = parse_formula(name, file="<hoa>")
-    except Exception:  # noqa: BLE001 - any parse failure: keep the name as a plain AP
+    except SpecError:
         return AP(name)
-    from mbds_formal.ltl.ast import Cmp
-
     return f if isinstance(f, Cmp) else AP(name)
+
+
+_LABEL_PUNCT = frozenset("!&|()")
+
+
+class _LabelCursor:
+    """The reader's tokens as :class:`~.labels.LabelTokens`."""
+
+    def __init__(self, reader: _Reader) -> None:
+        self.r = reader
+
+    def punct(self) -> str | None:
+        t = self.r.peek()
+        return t.text if t.kind == "PUNCT" and t.text in _LABEL_PUNCT else None
+
+    def advance(self) -> None:
+        self.r.next()
+
+    def atom(self) -> BDDNode:
+        return self.r.label_atom()
+
+    def unclosed(self) -> FormatError:
+        t = self.r.peek()
+        return self.r.error(f"expected ')' to close the label, got {t.text or 'end of input'!r}")
 
 
 class _Reader:
@@ -194,44 +218,9 @@ class _Reader:
     def integer(self) -> int:
         return int(self.expect("INT").text)
 
-    # label expressions: or := and ('|' and)*, and := not ('&' not)*,
-    # not := '!' not | '(' or ')' | atom; parsed on an explicit stack (one frame per
-    # open parenthesis), so a label may nest as deeply as it likes
+    # label expressions: the grammar of .labels, over this reader's tokens
     def label(self) -> BDDNode:
-        mgr = self.mgr
-        stack: list[tuple[list[BDDNode], list[BDDNode], int]] = []
-        ors: list[BDDNode] = []
-        ands: list[BDDNode] = []
-        negs = 0
-        while True:
-            t = self.peek()
-            if t.kind == "PUNCT" and t.text == "!":
-                self.next()
-                negs += 1
-                continue
-            if t.kind == "PUNCT" and t.text == "(":
-                self.next()
-                stack.append((ors, ands, negs))
-                ors, ands, negs = [], [], 0
-                continue
-            u = self.label_atom()
-            while True:
-                ands.append(~u if negs % 2 else u)
-                negs = 0
-                t = self.peek()
-                if t.kind == "PUNCT" and t.text in ("&", "|"):
-                    self.next()
-                    if t.text == "|":
-                        ors.append(_fold_and(mgr, ands))
-                        ands = []
-                    break
-                u = mgr.false
-                for w in [*ors, _fold_and(mgr, ands)]:
-                    u = u | w
-                if not stack:
-                    return u
-                self.expect("PUNCT", ")")
-                ors, ands, negs = stack.pop()
+        return parse_label(self.mgr, _LabelCursor(self))
 
     def label_atom(self) -> BDDNode:
         t = self.peek()
@@ -521,13 +510,6 @@ class _Reader:
         return prune(aut)
 
 
-def _fold_and(mgr: BDDManager, us: list[BDDNode]) -> BDDNode:
-    u = mgr.true
-    for w in us:
-        u = u & w
-    return u
-
-
 def _acc_eval(cond: object, marks: frozenset[int]) -> bool:
     if isinstance(cond, bool):
         return cond
@@ -540,6 +522,7 @@ def _acc_eval(cond: object, marks: frozenset[int]) -> bool:
     return present if kind == "Inf" else not present
 
 
+@drops_frames_on_error
 def read_hoa(text: str, *, file: str = "<hoa>") -> SafetyAutomaton:
     """Read one deterministic, all-accepting automaton (a monitor) from HOA v1 text.
 
@@ -550,12 +533,4 @@ def read_hoa(text: str, *, file: str = "<hoa>") -> SafetyAutomaton:
         FormatError: malformed HOA, nondeterminism, alternation, or a
             non-trivial acceptance condition, with ``file:line:col``.
     """
-    try:
-        return _Reader(text, file).read()
-    except FormatError as e:
-        args = (e.message, e.file, e.line, e.column, e.source, e.hint)
-    # raised outside the frames that hold BDD nodes, so no reference cycle keeps them
-    # alive past their manager (dd.cudd warns when a manager dies before its nodes)
-    raise FormatError(
-        args[0], file=args[1], line=args[2], column=args[3], source=args[4], hint=args[5]
-    )
+    return _Reader(text, file).read()

@@ -27,9 +27,10 @@ from typing import Any
 
 from mbds_formal.errors import FormatError
 from mbds_formal.ltl.ast import AP, Arith, Atom, Cmp, EnumLit, Int, Term, Var
-from mbds_formal.symbolic.backend import BDDManager, BDDNode, new_manager
+from mbds_formal.symbolic.backend import BDDManager, BDDNode, drops_frames_on_error, new_manager
 
-from .safety import SafetyAutomaton, guard_to_expr
+from .dfa import SafetyAutomaton, guard_to_expr
+from .labels import parse_label
 
 __all__ = ["FORMAT", "VERSION", "to_json", "to_dict", "from_json", "from_dict"]
 
@@ -128,77 +129,56 @@ def _atom_from(x: Any, where: str) -> Atom:
 _EXPR_TOK = re.compile(r"\s*(?:(\d+)|([tf])|([!&|()]))")
 
 
+_PUNCT = frozenset("!&|()")
+
+
+class _GuardCursor:
+    """A guard string's tokens as :class:`~.labels.LabelTokens` (HOA label syntax)."""
+
+    def __init__(self, text: str, mgr: BDDManager, names: list[str], where: str) -> None:
+        self.text, self.mgr, self.names, self.where = text, mgr, names, where
+        self.toks: list[str] = []
+        pos = 0
+        while pos < len(text):
+            if text[pos:].strip() == "":
+                break
+            m = _EXPR_TOK.match(text, pos)
+            if m is None:
+                raise _Bad(f"{where}: bad guard {text!r} at character {pos + 1}")
+            self.toks.append(m.group(m.lastindex or 0))
+            pos = m.end()
+        self.i = 0
+
+    def punct(self) -> str | None:
+        t = self.toks[self.i] if self.i < len(self.toks) else None
+        return t if t in _PUNCT else None
+
+    def advance(self) -> None:
+        self.i += 1
+
+    def atom(self) -> BDDNode:
+        t = self.toks[self.i] if self.i < len(self.toks) else None
+        self.i += 1
+        if t in ("t", "f"):
+            return self.mgr.true if t == "t" else self.mgr.false
+        if t is not None and t.isdigit():
+            k = int(t)
+            if k >= len(self.names):
+                raise _Bad(f"{self.where}: atom index {k} out of range ({len(self.names)} atoms)")
+            return self.mgr.var(self.names[k])
+        raise _Bad(f"{self.where}: bad guard {self.text!r}")
+
+    def unclosed(self) -> _Bad:
+        return _Bad(f"{self.where}: unbalanced parentheses in guard {self.text!r}")
+
+
 def _parse_expr(text: Any, mgr: BDDManager, names: list[str], where: str) -> BDDNode:
     if not isinstance(text, str):
         raise _Bad(f"{where}: a guard must be a string")
-    toks: list[str] = []
-    pos = 0
-    while pos < len(text):
-        if text[pos:].strip() == "":
-            break
-        m = _EXPR_TOK.match(text, pos)
-        if m is None:
-            raise _Bad(f"{where}: bad guard {text!r} at character {pos + 1}")
-        toks.append(m.group(m.lastindex or 0))
-        pos = m.end()
-    # disj := conj ('|' conj)*, conj := neg ('&' neg)*, neg := '!' neg | '(' disj ')' | atom,
-    # on an explicit stack (one frame per open parenthesis): guards may nest deeply
-    stack: list[tuple[list[BDDNode], list[BDDNode], int]] = []
-    ors: list[BDDNode] = []
-    ands: list[BDDNode] = []
-    negs = 0
-    i = 0
-    while True:
-        t = toks[i] if i < len(toks) else None
-        i += 1
-        if t == "!":
-            negs += 1
-            continue
-        if t == "(":
-            stack.append((ors, ands, negs))
-            ors, ands, negs = [], [], 0
-            continue
-        if t in ("t", "f"):
-            u = mgr.true if t == "t" else mgr.false
-        elif t is not None and t.isdigit():
-            k = int(t)
-            if k >= len(names):
-                raise _Bad(f"{where}: atom index {k} out of range ({len(names)} atoms)")
-            u = mgr.var(names[k])
-        else:
-            raise _Bad(f"{where}: bad guard {text!r}")
-        done = False
-        while True:
-            ands.append(~u if negs % 2 else u)
-            negs = 0
-            t = toks[i] if i < len(toks) else None
-            if t in ("&", "|"):
-                i += 1
-                if t == "|":
-                    ors.append(_conj(mgr, ands))
-                    ands = []
-                break
-            u = mgr.false
-            for w in [*ors, _conj(mgr, ands)]:
-                u = u | w
-            if not stack:
-                done = True
-                break
-            if t != ")":
-                raise _Bad(f"{where}: unbalanced parentheses in guard {text!r}")
-            i += 1
-            ors, ands, negs = stack.pop()
-        if done:
-            break
-    if i != len(toks):
+    cur = _GuardCursor(text, mgr, names, where)
+    u = parse_label(mgr, cur)
+    if cur.i != len(cur.toks):
         raise _Bad(f"{where}: trailing text in guard {text!r}")
-    return u
-
-
-def _conj(mgr: BDDManager, us: list[BDDNode]) -> BDDNode:
-    u = mgr.true
-    for w in us:
-        u = u & w
     return u
 
 
@@ -309,6 +289,7 @@ def from_dict(
     raise FormatError(f"invalid safety automaton JSON: {msg}", file=file)
 
 
+@drops_frames_on_error
 def from_json(
     text: str, *, file: str = "<json>", manager: BDDManager | None = None
 ) -> SafetyAutomaton:

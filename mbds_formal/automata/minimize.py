@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 from mbds_formal.symbolic.backend import BDDManager, BDDNode, new_manager
 
-from .safety import Edge, SafetyAutomaton, StateId, atom_label, copy_guard
+from .dfa import Edge, SafetyAutomaton, StateId, atom_label, copy_guard
 
 __all__ = ["prune", "minimize", "is_minimal", "equivalent", "counterexample", "bad_states"]
 
@@ -104,8 +104,8 @@ def _rebuild(
         number[c] = i
     edges: list[list[Edge]] = []
     for c in order:
-        es = sorted(((g, number[cd]) for cd, g in out_edges[c]), key=lambda e: e[1])
-        edges.append(es)
+        ordered = sorted(((g, number[cd]) for cd, g in out_edges[c]), key=lambda e: e[1])
+        edges.append(ordered)
     sink = number[bad_class] if bad_class in seen else None
     return SafetyAutomaton(
         mgr,

@@ -22,7 +22,20 @@ from collections.abc import Sequence
 from typing import Any
 
 from mbds_formal.automata import translate
-from mbds_formal.ltl.ast import AP, BinOp, Bounded, Cmp, Const, Formula, Not, UnOp, Var, atoms
+from mbds_formal.automata.progression import unfold_safety
+from mbds_formal.ltl.ast import (
+    AP,
+    BinOp,
+    Bounded,
+    Cmp,
+    Const,
+    Formula,
+    Not,
+    UnOp,
+    Var,
+    atoms,
+    conjoin,
+)
 
 __all__ = ["run_ltl_bench", "generated_family", "format_markdown", "to_ltlf_text"]
 
@@ -33,9 +46,7 @@ def to_ltlf_text(f: Formula) -> str:
     Atoms are renamed ``p0, p1, ...`` (ltlf2dfa accepts only lower-case
     identifiers); ``X`` becomes weak next ``WX``, ``ψ W χ`` becomes ``χ R (χ | ψ)``.
     """
-    from mbds_formal.automata.translate import _NNF
-
-    g = _NNF()(f)
+    g, _ = unfold_safety(f)
     names = {a: f"p{i}" for i, a in enumerate(atoms(f))}
 
     def pr(h: Formula) -> str:
@@ -154,18 +165,11 @@ def run_ltl_bench(
     return rows
 
 
-def _conj(parts: Sequence[Formula]) -> Formula:
-    out = parts[0]
-    for p in parts[1:]:
-        out = BinOp("&", out, p)
-    return out
-
-
 def collision_spec(n: int) -> Formula:
     """``G(&_{i<j} pos_i != pos_j)`` for ``n`` agents (``n(n-1)/2`` atoms)."""
     return UnOp(
         "G",
-        _conj(
+        conjoin(
             [Cmp("!=", Var(f"pos{i}"), Var(f"pos{j}")) for i in range(n) for j in range(i + 1, n)]
         ),
     )

@@ -25,13 +25,16 @@ import statistics
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from mbds_formal.envs import gridworld_local  # noqa: F401  (imported before the children fork)
 from mbds_formal.envs.gridmap import GridMap
 from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.gridworld_v0 import N_ACTIONS
+from mbds_formal.shields import schemes
+from mbds_formal.shields.interface import Shielding, missing_capability, supports
 
 __all__ = [
     "generated_map",
@@ -111,31 +114,30 @@ def _in_child(fn: Any, args: tuple, timeout: float) -> dict[str, Any] | str:
     return q.get()
 
 
-def _built(sh: Any) -> int:
-    """How many shields a scheme has built (synthesized or from its cache)."""
-    if hasattr(sh, "factory"):
-        return sh.factory.synthesized + sh.factory.cache_hits
-    return sh.recomputations
+def _counters(sh: Shielding) -> dict[str, int]:
+    """The scheme's counters.
+
+    Raises:
+        ShieldError: the scheme does not declare the ``counters`` capability.
+    """
+    if not supports(sh, "counters"):
+        raise missing_capability(sh, "counters", "the shield benchmark")
+    return sh.counters()
 
 
-def _make(scheme: str, ab: GridworldAbstraction, k: int, radius: int | None):
-    from mbds_formal.shields.centralized import CentralizedShielding
-    from mbds_formal.shields.dynamic import DynamicShielding
-    from mbds_formal.shields.factored import FactoredShielding
-
-    if scheme == "dynamic":
-        return DynamicShielding(ab, k, radius=radius)
-    if scheme == "factored":
-        return FactoredShielding(ab, k)
-    return CentralizedShielding(ab, k)
+def _built(sh: Shielding) -> int:
+    """How many shields a scheme has built (synthesized or from its cache): every
+    recompute, merge and split it counts."""
+    c = _counters(sh)
+    return c["recomputes"] + c.get("merges", 0) + c.get("splits", 0)
 
 
-def _walk(sh: Any, ab: GridworldAbstraction, state, steps: int, rng: np.random.Generator):
+def _walk(sh: Shielding, ab: GridworldAbstraction, state, steps: int, rng: np.random.Generator):
     """Random proposals through the shield; (seconds per step, seconds of the steps that
     built no shield, state)."""
     times, quiet = [], []
     for _ in range(steps):
-        proposal = tuple(int(a) for a in rng.integers(0, 5, ab.n_agents))
+        proposal = tuple(int(a) for a in rng.integers(0, N_ACTIONS, ab.n_agents))
         before = _built(sh)
         t0 = time.perf_counter()
         out, _flags = sh.step(state, proposal)
@@ -155,7 +157,7 @@ def query_bench(
     rng = np.random.default_rng(seed)
     ab = GridworldAbstraction(grid, n)
     state = ab.state_of_cells(random_starts(grid, n, rng))
-    sh = _make("dynamic", ab, k, None)
+    sh = schemes.make("dynamic", ab, k)
     sh.reset(state)
     _times, quiet, _ = _walk(sh, ab, state, steps, rng)
     med = statistics.median(quiet) if quiet else float("nan")
@@ -284,7 +286,7 @@ def _scaling_child(
     ab = GridworldAbstraction(grid, n)
     state = ab.state_of_cells(random_starts(grid, n, rng))
     t0 = time.perf_counter()
-    sh = _make(scheme, ab, k, radius)
+    sh = schemes.make(scheme, ab, k, radius=radius)
     sh.reset(state)
     setup = time.perf_counter() - t0
     times, quiet, _ = _walk(sh, ab, state, steps, rng)
@@ -293,9 +295,10 @@ def _scaling_child(
         "s/step": statistics.mean(times),
         "max s/step": max(times),
         "quiet µs/agent": statistics.median(quiet) * 1e6 / n if quiet else float("nan"),
-        "shields": len(sh.shields) if scheme != "central" else 1,
+        # the group schemes' current shields (the central scheme has one)
+        "shields": len(cast(Any, sh).shields) if scheme != "central" else 1,
         "built": _built(sh),
-        "interventions": sh.interventions,
+        "interventions": _counters(sh)["interventions"],
         "peak MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
 

@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from mbds_formal.envs.gridworld import GridworldAbstraction
-    from mbds_formal.shields import files
+    from mbds_formal.shields import files, mealy, schemes
     from mbds_formal.shields.check import explore_closed_loop
 
     sf = files.load(args.file)
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
             file=args.file,
         )
     for n, mm in enumerate(sf.machines):
-        found = files.verify_machine(sf, mm)
+        found = mealy.verify_machine(sf, mm)
         if found is not None:
             *steps, why = found
             print(f"VIOLATION in machine {n} (agents {list(mm.group)}): {why}")
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     spec = sf.compiled(ab)
     t0 = time.perf_counter()
     report = explore_closed_loop(
-        files.build_scheme(sf, ab),
+        schemes.from_file(sf, ab),
         ab,
         [ab.abstract(sf.start)],
         spec=spec,

@@ -16,10 +16,10 @@ import argparse
 import time
 from dataclasses import dataclass
 
-from mbds_formal.automata.safety import SafetyAutomaton
+from mbds_formal.automata.dfa import SafetyAutomaton
 from mbds_formal.commands.common import write_output
 from mbds_formal.errors import SpecError
-from mbds_formal.ltl.ast import BinOp, Formula
+from mbds_formal.ltl.ast import Formula, conjoin
 
 __all__ = ["add_parser", "run", "Job", "collect_jobs"]
 
@@ -77,13 +77,6 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-def _conjoin(fs: list[Formula]) -> Formula:
-    out = fs[0]
-    for g in fs[1:]:
-        out = BinOp("&", out, g)
-    return out
-
-
 def collect_jobs(args: argparse.Namespace) -> list[Job]:
     """The formulas named on the command line, in order."""
     from mbds_formal.ltl.parser import parse_formula
@@ -99,7 +92,7 @@ def collect_jobs(args: argparse.Namespace) -> list[Job]:
             raise SpecError("no guarantee to compile; add a 'guarantee' line", file=path)
         domains = spec.domains()
         if args.conj:
-            jobs.append(Job(path, "conj", _conjoin([g.formula for g in guarantees]), domains))
+            jobs.append(Job(path, "conj", conjoin([g.formula for g in guarantees]), domains))
         else:
             for k, g in enumerate(guarantees):
                 jobs.append(Job(path, g.name or f"g{k}", g.formula, domains))

@@ -48,7 +48,8 @@ def run(args: argparse.Namespace) -> int:
     from mbds_formal.envs.gridworld import GridworldAbstraction
     from mbds_formal.errors import ExperimentError
     from mbds_formal.ltl.spec import parse_spec
-    from mbds_formal.marl.experiment import RunConfig, run_one, write_results
+    from mbds_formal.marl.experiment import RunConfig, run_one
+    from mbds_formal.marl.results import write_results
     from mbds_formal.shields import DynamicShielding, check_shielding
     from mbds_formal.shields.obligations import compile_spec
 

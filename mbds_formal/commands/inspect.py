@@ -34,7 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from mbds_formal.errors import ShieldError
-    from mbds_formal.shields import files
+    from mbds_formal.shields import files, mealy
 
     if args.output and args.dot is None:
         raise MbdsError(f"-o {args.output}: nothing to write there without -d/--dot")
@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     if target != "-":  # the summary, unless the DOT goes to stdout
         _summary(args.file, sf)
     if args.dot is not None:
-        write_output(files.to_dot(sf.machines[args.machine], sf.grid.cols), target)
+        write_output(mealy.to_dot(sf.machines[args.machine], sf.grid.cols), target)
     return 0
 
 

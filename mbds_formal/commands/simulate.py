@@ -7,7 +7,7 @@ the map's collision + obstacle spec for the monitor), or a shield file (``.json`
 cells and spec (the text it stores) are used; ``--map``/``--agents``/``--k``/
 ``--scheme``/``--terminal`` may then be left out, and must agree with the file when
 given (``--duration`` overrides the file's). The scheme is rebuilt from the file
-(``files.build_scheme``, as ``mbds check`` does), so the run can be longer than the
+(``schemes.from_file``, as ``mbds check`` does), so the run can be longer than the
 stored horizon.
 
 The run is on the gridworld abstraction (no collision resolution), from the map's
@@ -35,12 +35,12 @@ from __future__ import annotations
 import argparse
 import errno
 import json
-import os
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import IO, Any
+
+from mbds_formal.fileio import atomic_open
 
 __all__ = ["add_parser", "run", "make_scheme"]
 
@@ -198,18 +198,9 @@ def make_scheme(
     Raises:
         ShieldError: an unknown scheme, or a spec the scheme refuses (positioned).
     """
-    from mbds_formal.errors import ShieldError
-    from mbds_formal.shields import CentralizedShielding, DynamicShielding, FactoredShielding
+    from mbds_formal.shields import schemes
 
-    classes = {
-        "central": CentralizedShielding,
-        "factored": FactoredShielding,
-        "dynamic": DynamicShielding,
-    }
-    cls = classes.get(scheme)
-    if cls is None:
-        raise ShieldError(f"unknown scheme {scheme!r}: expected one of {', '.join(classes)}")
-    return cls(abstraction, k, spec=spec, duration=duration, terminal=terminal)
+    return schemes.make(scheme, abstraction, k, spec=spec, duration=duration, terminal=terminal)
 
 
 def _starts(grid, agents: int, rng) -> list[tuple[int, int]]:
@@ -234,7 +225,7 @@ def _goals(grid, agents: int, starts, rng) -> list[tuple[int, int]]:
 def _write_lines(records, out: str, on_line) -> None:
     """Stream JSON lines to ``out`` (atomically: a temporary sibling renamed at the end)."""
 
-    def dump(fh: TextIO) -> None:
+    def dump(fh: IO[str]) -> None:
         for rec in records:
             fh.write(json.dumps(rec, separators=(", ", ": ")) + "\n")
             on_line(rec)
@@ -243,15 +234,8 @@ def _write_lines(records, out: str, on_line) -> None:
         dump(sys.stdout)
         sys.stdout.flush()
         return
-    path = Path(out)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            dump(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(out) as fh:
+        dump(fh)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -285,9 +269,9 @@ def run(args: argparse.Namespace) -> int:
     if args.no_shield:
         pass
     elif s.shield_file is not None:  # as mbds check rebuilds it (the spec compiled anew)
-        from mbds_formal.shields import files
+        from mbds_formal.shields import schemes
 
-        shielding = files.build_scheme(s.shield_file, ab)
+        shielding = schemes.from_file(s.shield_file, ab)
     else:
         shielding = make_scheme(
             s.scheme,

@@ -46,17 +46,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--start", type=_cell, nargs="+", metavar="R,C", help="start cells")
     p.add_argument("--terminal", action="store_true", help="end the horizon in the invariant")
-    p.add_argument(
-        "--radius", type=positive_int, help="dynamic: clustering distance (default 2k)"
-    )
+    p.add_argument("--radius", type=positive_int, help="dynamic: clustering distance (default 2k)")
     p.add_argument(
         "--duration",
         type=positive_int,
         help="steps a shield is used before it is recomputed (default k; 1: every step)",
     )
-    p.add_argument(
-        "--max-states", type=positive_int, default=20_000, help="refuse larger machines"
-    )
+    p.add_argument("--max-states", type=positive_int, default=20_000, help="refuse larger machines")
     p.add_argument("-o", "--output", required=True, help="shield file (.json, or .npz)")
     return p
 
@@ -78,7 +74,7 @@ def _spec_for(path: str, agents: int):
 
 def run(args: argparse.Namespace) -> int:
     from mbds_formal.limits import MAX_AGENTS, MAX_K
-    from mbds_formal.shields import files
+    from mbds_formal.shields import files, schemes
 
     for flag, value, limit in (("--agents", args.agents, MAX_AGENTS), ("--k", args.k, MAX_K)):
         if limit.exceeded(value):
@@ -93,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         if not grid.is_free(cell):
             raise ShieldError(f"start cell {cell} is not a free cell of {grid.name}")
     spec, name, text = _spec_for(args.spec, args.agents)
-    sf = files.synthesize(
+    sf = schemes.synthesize(
         grid,
         args.agents,
         args.k,

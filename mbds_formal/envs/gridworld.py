@@ -19,7 +19,7 @@ obstacle cell (states), and no two agents swapping cells (transitions).
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 
 from mbds_formal.envs.abstraction import (
     Action,
@@ -33,22 +33,35 @@ from mbds_formal.envs.abstraction import (
 )
 from mbds_formal.envs.gridmap import Cell, GridMap
 from mbds_formal.errors import ShieldError
-from mbds_formal.ltl.ast import BinOp, Cmp, Const, Formula, Int, IntRange, Var
+from mbds_formal.ltl.ast import Cmp, Formula, Int, IntRange, Var, conjoin
 from mbds_formal.symbolic.backend import BDDNode
 from mbds_formal.symbolic.context import StateBDD, SymbolicContext, Valuation
 
-__all__ = ["GridworldAbstraction", "STAY", "UP", "DOWN", "LEFT", "RIGHT", "ACTION_NAMES"]
+__all__ = [
+    "GridworldAbstraction",
+    "STAY",
+    "UP",
+    "DOWN",
+    "LEFT",
+    "RIGHT",
+    "ACTION_NAMES",
+    "N_ACTIONS",
+    "DELTA",
+]
 
 STAY, UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3, 4
 ACTION_NAMES = ("stay", "up", "down", "left", "right")
-_DELTA = {STAY: (0, 0), UP: (-1, 0), DOWN: (1, 0), LEFT: (0, -1), RIGHT: (0, 1)}
-
-
-def _conj(fs: Iterable[Formula]) -> Formula:
-    out: Formula | None = None
-    for f in fs:
-        out = f if out is None else BinOp("&", out, f)
-    return Const(True) if out is None else out
+N_ACTIONS = len(ACTION_NAMES)
+"""How many actions a gridworld agent has (the env's ``Discrete(N_ACTIONS)``)."""
+DELTA: dict[int, tuple[int, int]] = {
+    STAY: (0, 0),
+    UP: (-1, 0),
+    DOWN: (1, 0),
+    LEFT: (0, -1),
+    RIGHT: (0, 1),
+}
+"""The move table: an action's (row, column) offset. The one copy; the env, the local
+abstraction and the shields read it from here."""
 
 
 class GridworldAbstraction:
@@ -82,7 +95,7 @@ class GridworldAbstraction:
             r, c = self.cell_of(p)
             row = []
             for a in range(5):
-                dr, dc = _DELTA[a]
+                dr, dc = DELTA[a]
                 tgt = (r + dr, c + dc)
                 ok = p not in self.obstacle_cells and grid.is_free(tgt)
                 row.append(self.cell_index(tgt) if ok else p)
@@ -226,7 +239,7 @@ class GridworldAbstraction:
         for i in g:
             for o in sorted(self.obstacle_cells):
                 fs.append(Cmp("!=", Var(f"pos{i}"), Int(o)))
-        return _conj(fs)
+        return conjoin(fs)
 
     def safe_states(self, ctx: SymbolicContext, group: Group | None = None) -> StateBDD:
         """No two agents in one cell, no agent on an obstacle (same as :meth:`safety_formula`;

@@ -42,7 +42,16 @@ from mbds_formal.envs.abstraction import (
     State,
     declare_group,
 )
-from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, UP, GridworldAbstraction
+from mbds_formal.envs.gridworld import (
+    DELTA,
+    DOWN,
+    LEFT,
+    N_ACTIONS,
+    RIGHT,
+    STAY,
+    UP,
+    GridworldAbstraction,
+)
 from mbds_formal.errors import ShieldError
 from mbds_formal.games.explicit import eval_formula
 from mbds_formal.ltl.ast import AP, Arith, Cmp, Formula, IntRange, UnOp, Var, subformulas
@@ -59,7 +68,6 @@ __all__ = [
 ]
 
 Offset = tuple[int, int]
-_DELTA = {0: (0, 0), UP: (-1, 0), DOWN: (1, 0), LEFT: (0, -1), RIGHT: (0, 1)}
 _OPPOSITE = {UP: DOWN, DOWN: UP, LEFT: RIGHT, RIGHT: LEFT}
 
 _MEMORY_BY_SIZE = (4 << 20, 8 << 20, 32 << 20, 128 << 20, 512 << 20)
@@ -196,7 +204,10 @@ class LocalGridAbstraction:
             raise ShieldError(f"variable order {self.order} is not a permutation of the agents")
         self._move = [
             [
-                tuple(self.index[i].get((r + _DELTA[a][0], c + _DELTA[a][1]), n) for a in range(5))
+                tuple(
+                    self.index[i].get((r + DELTA[a][0], c + DELTA[a][1]), n)
+                    for a in range(N_ACTIONS)
+                )
                 for n, (r, c) in enumerate(cs)
             ]
             for i, cs in enumerate(self.cells)
@@ -212,14 +223,14 @@ class LocalGridAbstraction:
     def state_variables(self, agent: int) -> list[tuple[str, IntRange]]:
         return [
             (f"pos{agent}", IntRange(0, len(self.cells[agent]) - 1)),
-            (f"dir{agent}", IntRange(0, 4)),
+            (f"dir{agent}", IntRange(0, N_ACTIONS - 1)),
         ]
 
     def action_variable(self, agent: int) -> tuple[str, IntRange]:
-        return (f"act{agent}", IntRange(0, 4))
+        return (f"act{agent}", IntRange(0, N_ACTIONS - 1))
 
     def actions(self, agent: int) -> tuple[int, ...]:
-        return (0, UP, DOWN, LEFT, RIGHT)
+        return (STAY, UP, DOWN, LEFT, RIGHT)
 
     # ------------------------------------------------------------ explicit view
     def successors(self, state: State, joint_action: JointAction, group: Group | None = None):
@@ -234,7 +245,7 @@ class LocalGridAbstraction:
         di, dj = int(si[1]), int(sj[1])
         if di == 0 or dj != _OPPOSITE.get(di):
             return False
-        (r, c), (dr, dc) = self.cells[i][int(si[0])], _DELTA[di]
+        (r, c), (dr, dc) = self.cells[i][int(si[0])], DELTA[di]
         return self.cells[j][int(sj[0])] == (r - dr, c - dc)
 
     def is_safe(self, state: State, group: Group | None = None) -> bool:
@@ -314,7 +325,7 @@ class LocalGridAbstraction:
             for c in common:
                 bad |= ctx.eq(f"pos{i}", self.index[i][c]) & ctx.eq(f"pos{j}", self.index[j][c])
                 for a in (UP, DOWN, LEFT, RIGHT):  # i arrived at c moving a, from cell e
-                    e = (c[0] - _DELTA[a][0], c[1] - _DELTA[a][1])
+                    e = (c[0] - DELTA[a][0], c[1] - DELTA[a][1])
                     if e in common:
                         bad |= (
                             ctx.eq(f"pos{i}", self.index[i][c])

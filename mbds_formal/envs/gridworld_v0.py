@@ -52,12 +52,11 @@ from pettingzoo import ParallelEnv
 
 from mbds_formal.envs.abstraction import State
 from mbds_formal.envs.gridmap import Cell, GridMap, load_map
-from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.gridworld import N_ACTIONS, GridworldAbstraction
 from mbds_formal.errors import ExperimentError
 
 __all__ = ["GridworldEnv", "parallel_env", "env", "N_ACTIONS", "AGENT_COLORS"]
 
-N_ACTIONS = 5
 """0 stay, 1 up, 2 down, 3 left, 4 right (as in :mod:`mbds_formal.envs.gridworld`)."""
 
 AGENT_COLORS: tuple[tuple[int, int, int], ...] = (

@@ -22,7 +22,7 @@ from mbds_formal.errors import FormatError
 from mbds_formal.fileio import read_text
 from mbds_formal.games.arena import GR1Game, InitMode
 from mbds_formal.ltl.ast import BoolDomain
-from mbds_formal.symbolic.backend import BackendName, BDDNode
+from mbds_formal.symbolic.backend import BackendName, BDDNode, conjoin, drops_frames_on_error
 from mbds_formal.symbolic.context import SymbolicContext
 
 __all__ = ["read_slugsin", "parse_slugsin", "write_slugsin", "bdd_to_slugs"]
@@ -80,6 +80,7 @@ def _tokens(line: str) -> list[tuple[str, int]]:
     return out
 
 
+@drops_frames_on_error
 def parse_slugsin(
     text: str,
     backend: BackendName | None = None,
@@ -175,12 +176,6 @@ def _build(ctx, filename, inputs, outputs, ins, outs, lines, init, moore) -> GR1
     }
     bdd = ctx.bdd
 
-    def conj(us: Iterable[BDDNode]) -> BDDNode:
-        u = bdd.true
-        for v in us:
-            u &= v
-        return u
-
     parsed: dict[str, list[BDDNode]] = {}
     for sec, items in lines.items():
         cur_ok, next_ok = allowed[sec]
@@ -188,7 +183,7 @@ def _build(ctx, filename, inputs, outputs, ins, outs, lines, init, moore) -> GR1
         for lineno, raw in items:
             parts = _parse_formula(ctx, raw, lineno, filename, sec, cur_ok, next_ok or set())
             if "LIVENESS" in sec:  # one goal per line
-                parsed[sec].append(conj(parts))
+                parsed[sec].append(conjoin(bdd, parts))
             else:
                 parsed[sec].extend(parts)
 
@@ -219,18 +214,12 @@ def game_from_sections(
     """The game of slugs-style sections: init lines conjoined, trans lines kept as parts."""
     bdd = ctx.bdd
 
-    def conj(us: Iterable[BDDNode]) -> BDDNode:
-        u = bdd.true
-        for v in us:
-            u &= v
-        return u
-
     return GR1Game(
         ctx,
         inputs,
         outputs,
-        env_init=conj(sections["[ENV_INIT]"]),
-        sys_init=conj(sections["[SYS_INIT]"]),
+        env_init=conjoin(bdd, sections["[ENV_INIT]"]),
+        sys_init=conjoin(bdd, sections["[SYS_INIT]"]),
         env_trans=sections["[ENV_TRANS]"],
         sys_trans=sections["[SYS_TRANS]"],
         env_justice=sections["[ENV_LIVENESS]"],
@@ -260,13 +249,13 @@ def _parse_formula(
 
     # Frames: ["op", symbol, arity, args, col] or ["mem", size, memory, col]
     stack: list[list] = []
-    result: BDDNode | None = None
+    result: BDDNode | _Conj | None = None
     k = 0
     n = len(toks)
     while k < n:
         tok, col = toks[k]
         k += 1
-        value: BDDNode | None = None
+        value: BDDNode | _Conj | None = None
         if tok == "&" and all(f[0] == "op" and f[1] == "&&" for f in stack):
             # a top-level conjunction: keep the conjuncts apart (partition parts)
             stack.append(["op", "&&", 2, [], col])

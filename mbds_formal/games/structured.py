@@ -32,7 +32,7 @@ from mbds_formal.ltl.ast import (
     Pos,
     Var,
 )
-from mbds_formal.symbolic.backend import BackendName
+from mbds_formal.symbolic.backend import BackendName, drops_frames_on_error
 from mbds_formal.symbolic.context import SymbolicContext
 
 __all__ = ["read_structuredslugs", "parse_structuredslugs"]
@@ -220,6 +220,7 @@ def _int(text: str, err, col: int) -> int:  # noqa: ANN001
     return int(text)
 
 
+@drops_frames_on_error
 def parse_structuredslugs(
     text: str,
     backend: BackendName | None = None,

@@ -29,11 +29,12 @@ its children's hashes; equality walks both trees with an explicit stack; and
 
 from __future__ import annotations
 
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable, Iterable, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any, Literal, TypeAlias, TypeVar
 
 __all__ = [
+    "conjoin",
     "Pos",
     "Const",
     "AP",
@@ -279,6 +280,15 @@ class EnumDomain:
 Domain: TypeAlias = BoolDomain | IntRange | EnumDomain
 
 # ------------------------------------------------------------------- helpers
+
+
+def conjoin(fs: Iterable[Formula]) -> Formula:
+    """``f1 & f2 & ...`` left-nested, in order (``true`` for none): the one formula
+    conjunction helper."""
+    out: Formula | None = None
+    for f in fs:
+        out = f if out is None else BinOp("&", out, f)
+    return Const(True) if out is None else out
 
 
 def is_atom(f: Formula) -> bool:

@@ -25,6 +25,7 @@ from mbds_formal.ltl.printer import to_string
 __all__ = [
     "nnf",
     "nnf_children",
+    "first_unsafe",
     "is_syntactic_safety",
     "is_syntactic_guarantee",
     "check_safety",
@@ -112,7 +113,7 @@ def _nnf(f: Formula, neg: bool) -> Formula:
     return fold((f, neg), nnf_children, _nnf_combine, memo=memo, key=lambda it: (id(it[0]), it[1]))
 
 
-def _first_bad(g: Formula, bad_unary: set[str], bad_binary: set[str]) -> Formula | None:
+def _first_bad(g: Formula, bad_unary: frozenset[str], bad_binary: frozenset[str]) -> Formula | None:
     """The first offending node of an NNF formula, pre-order, left to right."""
     stack = [g]
     seen: set[int] = set()  # the NNF shares the two copies of each side of a `<->`
@@ -135,14 +136,28 @@ def _first_bad(g: Formula, bad_unary: set[str], bad_binary: set[str]) -> Formula
     return None
 
 
+_UNSAFE_UNARY = frozenset({"F", "X[!]"})
+_UNSAFE_BINARY = frozenset({"U", "M"})
+
+
+def first_unsafe(g: Formula) -> Formula | None:
+    """The first sub-formula of ``g`` outside the safety fragment (``F``, ``X[!]``, ``U``,
+    ``M``), pre-order, left to right, or ``None`` when ``g`` is syntactic safety.
+
+    ``g`` must be in negation normal form (:func:`nnf`); the one search that
+    :func:`is_syntactic_safety`, :func:`check_safety` and the translators use.
+    """
+    return _first_bad(g, _UNSAFE_UNARY, _UNSAFE_BINARY)
+
+
 def is_syntactic_safety(f: Formula) -> bool:
     """Spot's syntactic safety: in NNF no ``U``, ``F``, ``M``, ``X[!]``."""
-    return _first_bad(nnf(f), {"F", "X[!]"}, {"U", "M"}) is None
+    return first_unsafe(nnf(f)) is None
 
 
 def is_syntactic_guarantee(f: Formula) -> bool:
     """Spot's syntactic guarantee (co-safety): in NNF no ``G``, ``R``, ``W``."""
-    return _first_bad(nnf(f), {"G"}, {"R", "W"}) is None
+    return _first_bad(nnf(f), frozenset({"G"}), frozenset({"R", "W"})) is None
 
 
 def check_safety(f: Formula, *, file: str | None = None) -> None:
@@ -155,7 +170,7 @@ def check_safety(f: Formula, *, file: str | None = None) -> None:
         NotSafetyError: ``f`` is not syntactic safety.
     """
     g = nnf(f)
-    bad = _first_bad(g, {"F", "X[!]"}, {"U", "M"})
+    bad = first_unsafe(g)
     if bad is None:
         return
     text = to_string(bad)

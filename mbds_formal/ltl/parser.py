@@ -33,8 +33,8 @@ identifiers cannot start with ``.`` nor contain ``..`` (quote such names);
 from __future__ import annotations
 
 import difflib
-from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 
 from mbds_formal import limits
 from mbds_formal.errors import SpecError
@@ -46,88 +46,30 @@ from mbds_formal.ltl.ast import (
     Bounded,
     Cmp,
     Const,
-    Domain,
-    EnumDomain,
     EnumLit,
     Formula,
     Int,
-    IntRange,
     Not,
     Pos,
     Term,
     UnOp,
     Var,
 )
+from mbds_formal.ltl.lexer import IDENT_RE, Token, _Source, tokenize
+from mbds_formal.ltl.templates import Define, Scope, Templates
+from mbds_formal.ltl.typecheck import TypeChecker, compare, example_value, show_domain
 
-__all__ = ["parse_formula", "Token", "tokenize", "Scope", "Define", "FormulaParser", "IDENT_RE"]
-
-from mbds_formal.ltl.lexer import IDENT_RE, Token, _char_hint, _Source, tokenize  # noqa: F401
-
-# -------------------------------------------------------------------- scope
-
-
-@dataclass
-class Define:
-    """A named definition of a spec file: ``define name(params) := body``."""
-
-    name: str
-    params: tuple[str, ...]
-    tokens: list[Token]
-    pos: Pos
-    value: object = None  # parsed body of a parameterless definition
-
-
-@dataclass
-class Scope:
-    """What names mean while parsing. ``variables is None`` means a bare formula.
-
-    In a bare formula every identifier is an atomic proposition (formula
-    position) or a variable (term position). In a spec, names resolve to
-    parameters and index variables (integers), definitions, declared
-    variables (boolean ones become :class:`AP`), and enum values.
-    """
-
-    ints: dict[str, int] = field(default_factory=dict)
-    lists: dict[str, tuple[int, ...]] = field(default_factory=dict)
-    variables: dict[str, Domain] | None = None
-    arrays: dict[str, int] = field(default_factory=dict)
-    enum_values: dict[str, EnumDomain] = field(default_factory=dict)
-    defines: dict[str, Define] = field(default_factory=dict)
-    subst: dict[str, object] = field(default_factory=dict)
-    locals: dict[str, int] = field(default_factory=dict)
-    expanding: tuple[str, ...] = ()
-
-    @property
-    def is_spec(self) -> bool:
-        return self.variables is not None
-
-    def child(self, **kw: object) -> Scope:
-        s = Scope(
-            ints=dict(self.ints),
-            lists=self.lists,
-            variables=self.variables,
-            arrays=self.arrays,
-            enum_values=self.enum_values,
-            defines=self.defines,
-            subst=dict(self.subst),
-            locals=dict(self.locals),
-            expanding=self.expanding,
-        )
-        for k, v in kw.items():
-            setattr(s, k, v)
-        return s
-
-    def known_names(self) -> list[str]:
-        names = (
-            list(self.ints)
-            + list(self.locals)
-            + list(self.lists)
-            + list(self.defines)
-            + list(self.arrays)
-        )
-        names += list(self.variables or ()) + list(self.enum_values)
-        return names
-
+__all__ = [
+    "parse_formula",
+    "FormulaParser",
+    "ADD_BP",
+    # re-exported from their own modules, for old imports
+    "Token",
+    "tokenize",
+    "IDENT_RE",
+    "Scope",
+    "Define",
+]
 
 # ----------------------------------------------------------- internal values
 
@@ -163,6 +105,8 @@ _BIN = {  # op -> (power, right associative)
 _PREFIX_BP = 60  # operand of ! X F G and bounded forms
 _CMP_BP = 90
 _ADD_BP = 100
+ADD_BP = _ADD_BP
+"""The binding power of ``+``/``-``: ``expr(ADD_BP)`` reads one term (a bound, an index)."""
 _MUL_BP = 110
 _NEG_BP = 120
 _CMPS = {"=", "!=", "<", "<=", ">", ">="}
@@ -181,6 +125,22 @@ class FormulaParser:
         self.i = 0
         self.scope = scope
         self.src = src
+
+    def fork(self, scope: Scope, tokens: list[Token] | None = None) -> FormulaParser:
+        """A parser over ``tokens`` (default: the same tokens, from the start) under ``scope``."""
+        return FormulaParser(self.toks if tokens is None else tokens, scope, self.src)
+
+    def types(self) -> TypeChecker:
+        """The type checks of a spec's atoms against its declared variables."""
+        return TypeChecker(self.scope.variables or {}, self.err)
+
+    def constant(self, what: str) -> int:
+        """An integer constant term (a bound, an index, a size): parsed and folded."""
+        return self.const_int(self.expr(_ADD_BP), what)
+
+    def literal_value(self, v: object) -> int | None:
+        """The value of an integer literal or constant, else ``None``."""
+        return v.value if isinstance(v, _Lit | Int) else None
 
     # ------------------------------------------------------------ helpers
     def peek(self, k: int = 0) -> Token:
@@ -506,9 +466,9 @@ class FormulaParser:
         t = self.next()
         name: str = t.value  # type: ignore[assignment]
         if name in ("forall", "exists") and self.peek().kind == "ident":
-            return self.quantifier(t)
+            return Templates(self).quantifier(t)
         if self.at("(") and name in self.scope.defines:
-            return self.call(t)
+            return Templates(self).call(t)
         if self.at("["):
             lb = self.next()
             it = self.peek()
@@ -540,217 +500,6 @@ class FormulaParser:
             return self.resolve(f"{name}{k}", t)
         return self.resolve(name, t)
 
-    def call(self, t: Token) -> object:
-        d = self.scope.defines[t.value]  # type: ignore[index]
-        lp = self.next()
-        args: list[object] = []
-        if not self.at(")"):
-            while True:
-                args.append(self.expr(0))
-                if self.at(","):
-                    self.next()
-                    continue
-                break
-        c = self.peek()
-        if not (c.kind == "op" and c.value == ")"):
-            if c.kind == "eof":
-                raise self.err(
-                    f"unbalanced parenthesis: '(' opened at {lp.line}:{lp.col} is never closed", lp
-                )
-            raise self.err(f"expected ',' or ')' in the call of {d.name}, found {c.show()}", c)
-        self.next()
-        if len(args) != len(d.params):
-            raise self.err(
-                f"{d.name} takes {len(d.params)} argument(s), given {len(args)}",
-                t,
-                hint=f"defined at {d.pos.line}:{d.pos.col} as {d.name}({', '.join(d.params)})",
-            )
-        return self.expand(d, args, t)
-
-    def expand(self, d: Define, args: list[object], t: Token) -> object:
-        if d.name in self.scope.expanding:
-            raise self.err(f"definition {d.name} is recursive", t)
-        ints: dict[str, int] = {}
-        subst: dict[str, object] = {}
-        for p, a in zip(d.params, args, strict=True):
-            if isinstance(a, _Lit | Int):
-                ints[p] = a.value
-            else:
-                subst[p] = a
-        # lexical scoping: the body sees the globals and its own arguments only
-        base = self.scope.child(
-            locals=ints, subst=subst, expanding=self.scope.expanding + (d.name,)
-        )
-        sub = FormulaParser(d.tokens, base, self.src)
-        v = sub.expr(0)
-        sub.expect_end()
-        return v
-
-    def quantifier(self, t: Token) -> object:
-        """``forall i, j in lo..hi, i < j: body`` -> conjunction (``exists``: disjunction)."""
-        kind = t.value
-        items: list[tuple[str, object]] = []
-        while True:
-            names = [self.expect_ident(f"after '{kind}'")]
-            while self.at(","):
-                self.next()
-                names.append(self.expect_ident("in the index list"))
-            w = self.peek()
-            if not (w.kind == "ident" and w.value == "in"):
-                raise self.err(
-                    f"expected 'in' after the index names of '{kind}', found {w.show()}", w
-                )
-            self.next()
-            for nt in names:
-                if nt.value in self.scope.known_names():
-                    raise self.err(f"index variable '{nt.value}' shadows a declared name", nt)
-            items.append(("bind", ([n.value for n in names], self.i)))
-            self.skip_until(",", ":")
-            more = False
-            while self.at(","):
-                self.next()
-                if self.looks_like_binder():
-                    more = True
-                    break
-                items.append(("cond", self.i))
-                self.skip_until(",", ":")
-            if not more:
-                break
-        self.expect(":", f"after the index ranges of '{kind}'")
-        body_start = self.i
-        body_end = self.scan_body_end()
-        results: list[Formula] = []
-        count = [0]  # index combinations enumerated, including those a condition drops
-        for scope in self.bindings(items, 0, self.scope, count, t):
-            sub = FormulaParser(self.toks, scope, self.src)
-            sub.i = body_start
-            v = sub.as_formula(sub.expr(0))
-            if sub.i != body_end:
-                raise sub.unexpected_after_operand(sub.peek())
-            results.append(v)
-        self.i = body_end
-        p = self.pos(t)
-        if not results:
-            return Const(kind == "forall", pos=p)
-        out = results[0]
-        for r in results[1:]:
-            out = BinOp("&" if kind == "forall" else "|", out, r, pos=p)
-        return out
-
-    def looks_like_binder(self) -> bool:
-        k = 0
-        while True:
-            t = self.peek(k)
-            if t.kind != "ident":
-                return False
-            n = self.peek(k + 1)
-            if n.kind == "ident" and n.value == "in":
-                return True
-            if n.kind == "op" and n.value == ",":
-                k += 2
-                continue
-            return False
-
-    def skip_until(self, *stops: str) -> None:
-        depth = 0
-        while True:
-            t = self.peek()
-            if t.kind == "eof":
-                raise self.err("expected ':' before the body of the quantifier", t)
-            if t.kind == "op":
-                if t.value in ("(", "["):
-                    depth += 1
-                elif t.value in (")", "]"):
-                    depth -= 1
-                    if depth < 0:
-                        raise self.err("expected ':' before the body of the quantifier", t)
-                elif depth == 0 and t.value in stops:
-                    return
-            self.next()
-
-    def scan_body_end(self) -> int:
-        depth, j = 0, self.i
-        while True:
-            t = self.toks[j]
-            if t.kind == "eof":
-                return j
-            if t.kind == "op":
-                if t.value in ("(", "["):
-                    depth += 1
-                elif t.value in (")", "]"):
-                    if depth == 0:
-                        return j
-                    depth -= 1
-            j += 1
-
-    def bindings(
-        self,
-        items: list[tuple[str, object]],
-        k: int,
-        scope: Scope,
-        count: list[int],
-        quant: Token,
-    ) -> Iterator[Scope]:
-        if k == len(items):
-            yield scope
-            return
-        kind, data = items[k]
-        if kind == "cond":
-            sub = FormulaParser(self.toks, scope, self.src)
-            sub.i = data  # type: ignore[assignment]
-            start = sub.peek()
-            v = sub.as_formula(sub.expr(0))
-            if not isinstance(v, Const):
-                raise self.err("a quantifier condition must compare indices and parameters", start)
-            if v.value:
-                yield from self.bindings(items, k + 1, scope, count, quant)
-            return
-        names: list[str]
-        at: int
-        names, at = data  # type: ignore[misc]
-        sub = FormulaParser(self.toks, scope, self.src)
-        sub.i = at
-        values = sub.range_values()
-        if not (sub.at(",", ":")):
-            raise sub.err(f"unexpected {sub.peek().show()} after the range", sub.peek())
-
-        def rec(j: int, sc: Scope) -> Iterator[Scope]:
-            if j == len(names):
-                yield from self.bindings(items, k + 1, sc, count, quant)
-                return
-            for v in values:
-                count[0] += 1
-                if limits.MAX_INSTANCES.exceeded(count[0]):
-                    raise self.err(
-                        limits.MAX_INSTANCES.message(f"'{quant.value}' over these ranges"),
-                        quant,
-                        hint=limits.MAX_INSTANCES.hint,
-                    )
-                child = sc.child()
-                child.locals[names[j]] = v
-                yield from rec(j + 1, child)
-
-        yield from rec(0, scope)
-
-    def range_values(self) -> Sequence[int]:
-        """``lo..hi`` (inclusive) or the name of a list parameter, or ``[a, b, c]``."""
-        t = self.peek()
-        if t.kind == "ident" and t.value in self.scope.lists and self.peek(1).value != "[":
-            self.next()
-            return list(self.scope.lists[t.value])  # type: ignore[index]
-        lo = self.const_int(self.expr(_ADD_BP), "a range bound")
-        if not self.at(".."):
-            raise self.err(f"expected '..' in the range, found {self.peek().show()}", self.peek())
-        self.next()
-        hi = self.const_int(self.expr(_ADD_BP), "a range bound")
-        if limits.MAX_INSTANCES.exceeded(hi - lo + 1):
-            raise self.err(
-                limits.MAX_INSTANCES.message(f"the range {lo}..{hi} ({hi - lo + 1} values)"),
-                t,
-                hint=limits.MAX_INSTANCES.hint,
-            )
-        return range(lo, hi + 1)
-
     # --------------------------------------------------------- conversion
     def resolve(self, name: str, t: Token) -> object:
         s = self.scope
@@ -771,7 +520,7 @@ class FormulaParser:
                     f"call it as {name}({', '.join(d.params)})",
                     t,
                 )
-            return self.expand(d, [], t)
+            return Templates(self).expand(d, [], t)
         assert s.variables is not None
         if name in s.variables:
             dom = s.variables[name]
@@ -803,9 +552,9 @@ class FormulaParser:
         if isinstance(v, Var):
             dom = self.scope.variables.get(v.name) if self.scope.variables else None
             raise self.err(
-                f"'{v.name}' is a variable of domain {_show_domain(dom)}, not a formula",
+                f"'{v.name}' is a variable of domain {show_domain(dom)}, not a formula",
                 v.pos,
-                hint=f"compare it, e.g. {v.name} = {_example_value(dom)}",
+                hint=f"compare it, e.g. {v.name} = {example_value(dom)}",
             )
         if isinstance(v, Int):
             raise self.err(f"integer {v.value} is not a formula", v.pos)
@@ -867,121 +616,17 @@ class FormulaParser:
         if fold:
             return Int(a.value + b.value if op == "+" else a.value - b.value, pos=a.pos)  # type: ignore[union-attr]
         if self.scope.is_spec:
-            for side in (a, b):
-                if isinstance(side, EnumLit) or (
-                    isinstance(side, Var) and isinstance(self.domain(side), EnumDomain)
-                ):
-                    raise self.err(
-                        f"arithmetic on enum '{side.name}': enums have no arithmetic",
-                        side.pos,
-                    )
+            self.types().check_arith(a, b)
         return Arith(op, a, b, pos=a.pos)  # type: ignore[arg-type]
-
-    def domain(self, v: Var) -> Domain | None:
-        return self.scope.variables.get(v.name) if self.scope.variables else None
 
     def make_cmp(self, op: str, lhs: object, rhs: object, t: Token) -> Formula:
         fold = self.foldable(lhs, rhs)
         a, b = self.as_term(lhs), self.as_term(rhs)
         if fold:
-            return Const(_cmp(op, a.value, b.value), pos=a.pos)  # type: ignore[union-attr]
+            return Const(compare(op, a.value, b.value), pos=a.pos)  # type: ignore[union-attr]
         if self.scope.is_spec:
-            return self.check_cmp(op, a, b, t)
+            return self.types().check_cmp(op, a, b, t)
         return Cmp(op, a, b, pos=a.pos)  # type: ignore[arg-type]
-
-    def check_cmp(self, op: str, a: Term, b: Term, t: Token) -> Formula:
-        ta, tb = self.term_type(a), self.term_type(b)
-        p = a.pos
-        if ta[0] == "enum" or tb[0] == "enum":
-            if ta[0] == "int" or tb[0] == "int":
-                e, i = (a, b) if ta[0] == "enum" else (b, a)
-                raise self.err(
-                    f"type mismatch: {_show_term(e)} is an enum but {_show_term(i)} is an integer",
-                    i.pos,
-                )
-            if op not in ("=", "!="):
-                raise self.err(
-                    f"enum values are unordered: '{t.text}' is not defined", t, hint="use = or !="
-                )
-            if isinstance(a, EnumLit) and isinstance(b, EnumLit):
-                return Const((a.name == b.name) == (op == "="), pos=p)
-            for x, y in ((a, b), (b, a)):
-                if isinstance(x, Var) and isinstance(y, EnumLit):
-                    dom = self.domain(x)
-                    assert isinstance(dom, EnumDomain)
-                    if y.name not in dom.values:
-                        raise self.err(
-                            f"'{y.name}' is not a value of {x.name} : {_show_domain(dom)}", y.pos
-                        )
-            if isinstance(a, Var) and isinstance(b, Var) and self.domain(a) != self.domain(b):
-                raise self.err(
-                    f"type mismatch: {a.name} : {_show_domain(self.domain(a))} and "
-                    f"{b.name} : {_show_domain(self.domain(b))} have different enum domains",
-                    b.pos,
-                )
-            return Cmp(op, a, b, pos=p)  # type: ignore[arg-type]
-        # both integer
-        if isinstance(a, Int) and isinstance(b, Int):
-            return Const(_cmp(op, a.value, b.value), pos=p)
-        if op in ("=", "!="):
-            for x, y in ((a, b), (b, a)):
-                if isinstance(y, Int) and not isinstance(x, Int):
-                    lo, hi = self.term_type(x)[1:]  # type: ignore[misc]
-                    if not lo <= y.value <= hi:
-                        what = (
-                            f"the domain of {x.name} ({lo}..{hi})"
-                            if isinstance(x, Var)
-                            else f"the range {lo}..{hi} of {_show_term(x)}"
-                        )
-                        raise self.err(f"value {y.value} is out of {what}", y.pos)
-        return Cmp(op, a, b, pos=p)  # type: ignore[arg-type]
-
-    def term_type(self, a: Term) -> tuple:
-        if isinstance(a, Int):
-            return ("int", a.value, a.value)
-        if isinstance(a, EnumLit):
-            return ("enum", None)
-        if isinstance(a, Var):
-            dom = self.domain(a)
-            if isinstance(dom, IntRange):
-                return ("int", dom.lo, dom.hi)
-            if isinstance(dom, EnumDomain):
-                return ("enum", dom)
-            raise self.err(f"'{a.name}' cannot be used as a term", a.pos)
-        ta, tb = self.term_type(a.lhs), self.term_type(a.rhs)
-        if a.op == "+":
-            return ("int", ta[1] + tb[1], ta[2] + tb[2])
-        return ("int", ta[1] - tb[2], ta[2] - tb[1])
-
-
-def _cmp(op: str, x: int, y: int) -> bool:
-    return {
-        "=": x == y, "!=": x != y, "<": x < y, "<=": x <= y, ">": x > y, ">=": x >= y,
-    }[op]  # fmt: skip
-
-
-def _show_domain(d: Domain | None) -> str:
-    if isinstance(d, IntRange):
-        return f"{d.lo}..{d.hi}"
-    if isinstance(d, EnumDomain):
-        return "{" + ", ".join(d.values) + "}"
-    if isinstance(d, BoolDomain):
-        return "bool"
-    return "int"
-
-
-def _example_value(d: Domain | None) -> str:
-    if isinstance(d, IntRange):
-        return str(d.lo)
-    if isinstance(d, EnumDomain) and d.values:
-        return d.values[0]
-    return "0"
-
-
-def _show_term(t: Term) -> str:
-    from mbds_formal.ltl.printer import term_to_string
-
-    return term_to_string(t)
 
 
 def parse_formula(

@@ -13,6 +13,7 @@ which is also what :func:`atom_label` gives HOA output.
 
 from __future__ import annotations
 
+from mbds_formal.errors import NotAFormulaError
 from mbds_formal.ltl.ast import (
     AP,
     Arith,
@@ -30,7 +31,7 @@ from mbds_formal.ltl.ast import (
     Var,
     fold,
 )
-from mbds_formal.ltl.parser import IDENT_RE
+from mbds_formal.ltl.lexer import IDENT_RE
 
 __all__ = ["to_string", "term_to_string", "atom_label", "quote_name"]
 
@@ -40,6 +41,20 @@ _RIGHT = {"->", "<->", "U", "R", "W", "M"}
 _UNARY_LEVEL = 6
 _ATOM_LEVEL = 8
 _RESERVED = {"U", "R", "V", "W", "M", "xor"}
+
+
+_FORMULA_NODES = "Const, AP, Cmp, Not, BinOp, UnOp or Bounded"
+
+
+def _not_a(what: str, x: object, nodes: str) -> NotAFormulaError:
+    """The error for printing ``x`` where a ``what`` is expected."""
+    shown = repr(x)
+    if len(shown) > 60:
+        shown = shown[:57] + "..."
+    return NotAFormulaError(
+        f"cannot print {shown} (a {type(x).__name__}) as a {what}: it is not one",
+        hint=f"build it from mbds_formal.ltl.ast ({nodes}) or read it with parse_formula",
+    )
 
 
 def quote_name(name: str) -> str:
@@ -66,7 +81,7 @@ def term_to_string(t: Term) -> str:
         if isinstance(u, Arith):
             return [u.lhs, u.rhs]
         if not isinstance(u, Var | EnumLit | Int):
-            raise TypeError(f"not a term: {u!r}")
+            raise _not_a("term", u, "Var, Int, EnumLit or Arith")
         return []
 
     def show(u: Term, args: list[str]) -> str:
@@ -87,7 +102,7 @@ def atom_label(atom: Atom) -> str:
         return atom.name
     if isinstance(atom, Cmp):
         return f"{term_to_string(atom.lhs)} {atom.op} {term_to_string(atom.rhs)}"
-    raise TypeError(f"not an atom: {atom!r}")
+    raise _not_a("atom", atom, "AP or Cmp")
 
 
 def to_string(f: Formula, *, full_parens: bool = True, quote_cmp: bool = False) -> str:
@@ -120,7 +135,7 @@ class _Printer:
             return _UNARY_LEVEL
         if isinstance(f, BinOp):
             return _LEVEL[f.op]
-        raise TypeError(f"not a formula: {f!r}")
+        raise _not_a("formula", f, _FORMULA_NODES)
 
     def show(self, f: Formula, top: bool = False) -> tuple[str, int]:
         """Text and precedence level of ``f``."""
@@ -165,5 +180,5 @@ class _Printer:
                 todo.append(f" {g.op} ")
                 todo += [")", g.lhs, "("] if lpar else [g.lhs]
             else:
-                raise TypeError(f"not a formula: {g!r}")
+                raise _not_a("formula", g, _FORMULA_NODES)
         return "".join(out), self.level(f)

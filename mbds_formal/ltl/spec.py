@@ -53,16 +53,9 @@ from mbds_formal.ltl.ast import (
     Owner,
     Pos,
 )
-from mbds_formal.ltl.parser import (
-    _ADD_BP,
-    IDENT_RE,
-    Define,
-    FormulaParser,
-    Scope,
-    Token,
-    _Source,
-    tokenize,
-)
+from mbds_formal.ltl.lexer import IDENT_RE, Token, _Source, tokenize
+from mbds_formal.ltl.parser import FormulaParser
+from mbds_formal.ltl.templates import Define, Scope
 
 __all__ = ["Spec", "SpecFormula", "Variable", "parse_spec", "load_spec"]
 
@@ -281,7 +274,7 @@ class _SpecParser:
             p.next()
             vals: list[int] = []
             while not p.at("]"):
-                vals.append(p.const_int(p.expr(_ADD_BP), "a list element"))
+                vals.append(p.constant("a list element"))
                 if not p.at(","):
                     break
                 p.next()
@@ -292,7 +285,7 @@ class _SpecParser:
             return
         if start.kind == "eof":
             raise p.err("missing value of the parameter", start, hint=f"param {name} = 4")
-        value = p.const_int(p.expr(_ADD_BP), "a parameter value")
+        value = p.constant("a parameter value")
         p.expect_end()
         value = self.overrides.get(name, value)
         self.declare(name, Pos(first + 1, m.start(1) + 1), "a parameter")
@@ -314,7 +307,7 @@ class _SpecParser:
             if p.at("["):
                 lb = p.next()
                 st = p.peek()
-                size = p.const_int(p.expr(_ADD_BP), "an array size")
+                size = p.constant("an array size")
                 if size < 1:
                     raise p.err(f"array size must be at least 1, got {size}", st)
                 if limits.MAX_ARRAY.exceeded(size):
@@ -376,7 +369,7 @@ class _SpecParser:
         if t.kind == "eof":
             raise p.err("missing domain", t, hint="bool, lo..hi, or {A, B, C}")
         lo_t = p.peek()
-        lo = p.const_int(p.expr(_ADD_BP), "a domain bound")
+        lo = p.constant("a domain bound")
         if not p.at(".."):
             raise p.err(
                 f"expected '..' in the range domain, found {p.peek().show()}",
@@ -385,7 +378,7 @@ class _SpecParser:
             )
         p.next()
         hi_t = p.peek()
-        hi = p.const_int(p.expr(_ADD_BP), "a domain bound")
+        hi = p.constant("a domain bound")
         if hi < lo:
             raise p.err(f"empty domain {lo}..{hi}", hi_t)
         if limits.MAX_DOMAIN.exceeded(hi - lo + 1):

@@ -34,7 +34,7 @@ import numpy as np
 
 from mbds_formal.envs.abstraction import JointAction, State
 from mbds_formal.envs.gridmap import Cell
-from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.gridworld import N_ACTIONS, GridworldAbstraction
 from mbds_formal.errors import MbdsError, ShieldError
 from mbds_formal.games.explicit import eval_formula
 from mbds_formal.ltl.ast import atoms
@@ -53,7 +53,6 @@ __all__ = [
 ]
 
 PROPOSALS = ("random", "greedy", "adversarial")
-N_ACTIONS = 5
 
 Proposer = Callable[[State, np.random.Generator], JointAction]
 """``(state, rng) -> proposed joint action``."""

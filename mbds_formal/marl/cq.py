@@ -62,10 +62,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mbds_formal.envs.gridworld_v0 import N_ACTIONS
+from mbds_formal.errors import ExperimentError
 from mbds_formal.marl.learners import (
-    N_ACTIONS,
     JointState,
     TabularLearner,
+    Transition,
+    check_rates,
+    check_schedule,
     train_solo,
     welch_t_test,
 )
@@ -115,22 +119,18 @@ class CQConfig:
     does not teach the agent to avoid its path in every other one."""
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.alpha <= 1.0:
-            raise ValueError(f"alpha must be in (0, 1], not {self.alpha}")
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma must be in [0, 1], not {self.gamma}")
-        for lo, hi, decay in (
-            (self.epsilon_min, self.epsilon, self.epsilon_decay),
-            (self.joint_epsilon_min, self.joint_epsilon, self.joint_epsilon_decay),
-        ):
-            if not (0.0 <= lo <= hi <= 1.0 and 0.0 < decay <= 1.0):
-                raise ValueError(f"bad epsilon schedule: start {hi}, min {lo}, decay {decay}")
+        """Raises :class:`~mbds_formal.errors.ExperimentError` on a value out of range."""
+        check_rates(self.alpha, self.gamma)
+        check_schedule("", self.epsilon, self.epsilon_min, self.epsilon_decay)
+        check_schedule(
+            "joint_", self.joint_epsilon, self.joint_epsilon_min, self.joint_epsilon_decay
+        )
         if self.window < 2:
-            raise ValueError(f"the reward window needs at least 2 samples, not {self.window}")
+            raise ExperimentError(f"the reward window needs at least 2 samples, not {self.window}")
         if not 0.0 < self.significance < 1.0:
-            raise ValueError(f"significance must be in (0, 1), not {self.significance}")
+            raise ExperimentError(f"significance must be in (0, 1), not {self.significance}")
         if self.margin < 0.0:
-            raise ValueError(f"margin must be >= 0, not {self.margin}")
+            raise ExperimentError(f"margin must be >= 0, not {self.margin}")
 
 
 class CQLearner(TabularLearner):
@@ -163,8 +163,10 @@ class CQLearner(TabularLearner):
         rng: np.random.Generator,
         n_actions: int = N_ACTIONS,
     ) -> None:
-        super().__init__(n_agents, n_cells, n_actions, rng)
         self.config = config or CQConfig()
+        super().__init__(
+            n_agents, n_cells, n_actions, rng, alpha=self.config.alpha, gamma=self.config.gamma
+        )
         self.q_joint: list[dict[JointState, np.ndarray]] = [{} for _ in range(n_agents)]
         self.marked: list[set[int]] = [set() for _ in range(n_agents)]
         self.mark_log: list[tuple[int, int, int, float]] = []
@@ -247,31 +249,21 @@ class CQLearner(TabularLearner):
             self.begin_joint_phase()
         return self._choose(i, self._row(i, joint), explore)
 
-    def observe(
-        self,
-        i: int,
-        joint: JointState,
-        action: int,
-        reward: float,
-        next_joint: JointState,
-        done: bool,
-        *,
-        proposed: int | None = None,
-        penalty: float = 0.0,
-    ) -> None:
+    def observe(self, i: int, t: Transition) -> None:
         """Detect a reward change at ``(joint[i], action)``, then update (see the module doc)."""
         if not self.joint_phase:
             self.begin_joint_phase()
+        joint, action, reward = t.joint, t.action, t.reward
         s = joint[i]
         c = self.config
-        replaced = proposed is not None and proposed != action
+        proposed = t.proposed if t.proposed != action else None
         if s not in self.marked[i]:
-            if replaced and c.mark_on_intervention:
+            if proposed is not None and c.mark_on_intervention:
                 self.marked[i].add(s)
-                self.mark_log.append((i, s, int(proposed), 0.0))  # type: ignore[arg-type]
+                self.mark_log.append((i, s, proposed, 0.0))
             else:
                 self._detect(i, s, action, reward)  # may mark s: then this update is joint
-        nxt = 0.0 if done else c.gamma * self._next_value(i, next_joint)
+        nxt = 0.0 if t.done else c.gamma * self._next_value(i, t.next_joint)
         if s in self.marked[i]:
             row = self.q_joint[i].get(joint)
             if row is None:  # first visit: initialised from the local row
@@ -282,8 +274,8 @@ class CQLearner(TabularLearner):
             learn = c.learn_local_in_joint_phase
         if learn:
             row[action] += c.alpha * (reward + nxt - row[action])
-        if replaced:
-            row[proposed] += c.alpha * (penalty + nxt - row[proposed])  # type: ignore[index]
+        if proposed is not None:
+            row[proposed] += c.alpha * (t.penalty + nxt - row[proposed])
 
     def end_episode(self) -> None:
         """Decay every agent's joint-phase epsilon."""
@@ -307,11 +299,6 @@ class CQLearner(TabularLearner):
         }
 
     # ------------------------------------------------------------ internals
-    def _choose(self, i: int, row: np.ndarray, explore: bool) -> int:
-        if explore and self.rng.random() < self.epsilon[i]:
-            return int(self.rng.integers(self.n_actions))
-        return int(row.argmax())
-
     def _row(self, i: int, joint: JointState) -> np.ndarray:
         """The Q-row agent ``i`` acts on in ``joint`` (no entry is created)."""
         s = joint[i]
@@ -323,13 +310,6 @@ class CQLearner(TabularLearner):
 
     def _next_value(self, i: int, next_joint: JointState) -> float:
         return float(self._row(i, next_joint).max())
-
-    def _local_update(
-        self, i: int, s: int, action: int, reward: float, s2: int, done: bool
-    ) -> None:
-        c = self.config
-        target = reward if done else reward + c.gamma * float(self.q[i, s2].max())
-        self.q[i, s, action] += c.alpha * (target - self.q[i, s, action])
 
     def _detect(self, i: int, s: int, action: int, reward: float) -> None:
         """Phase 2's change detection at ``(s, action)``: maybe mark ``s``."""

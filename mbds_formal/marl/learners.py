@@ -17,12 +17,19 @@ Two protocols:
   CQ-learning's first phase (learning alone, recording baseline rewards) is
   exactly this; see :mod:`mbds_formal.marl.cq`.
 
-Shield penalty. When a shield replaced agent ``i``'s proposed action,
-:meth:`Learner.observe` gets the executed ``action`` with its ``reward`` (as the
-env returned it) and additionally ``proposed`` and the shield ``penalty``; the
-learner then also updates ``(state, proposed)`` with reward ``penalty`` and the
-same next state, as the factored-shielding baseline (Elsayed-Aly et al., AAMAS
-2021) does, so that the agent learns to stop proposing unsafe actions.
+Transitions. :meth:`Learner.observe` takes agent ``i``'s step as one
+:class:`Transition`: the joint state, the executed ``action``, its ``reward`` (as
+the env returned it), the next joint state and ``done``.
+
+Shield penalty. When a shield replaced agent ``i``'s proposed action, the
+transition also carries ``proposed`` and the shield ``penalty``; the learner then
+also updates ``(state, proposed)`` with reward ``penalty`` and the same next
+state, as the factored-shielding baseline (Elsayed-Aly et al., AAMAS 2021) does,
+so that the agent learns to stop proposing unsafe actions.
+
+Configuration errors (a learning rate outside (0, 1], a bad epsilon schedule, a
+size below 1, a solo budget below its minimum) raise
+:class:`~mbds_formal.errors.ExperimentError`.
 
 Tie-breaking. Greedy actions break ties by the lowest action index
 (``numpy.argmax``), so greedy policies are deterministic; exploration draws
@@ -38,8 +45,12 @@ from typing import NamedTuple, Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
 
+from mbds_formal.envs.gridworld import N_ACTIONS
+from mbds_formal.errors import ExperimentError
+
 __all__ = [
     "JointState",
+    "Transition",
     "Learner",
     "SoloLearner",
     "QConfig",
@@ -50,14 +61,33 @@ __all__ = [
     "WelchResult",
     "welch_t_test",
     "student_t_sf",
-    "N_ACTIONS",
+    "check_rates",
+    "check_schedule",
 ]
 
 JointState: TypeAlias = tuple[int, ...]
 """The cells of all agents, agent ``i``'s cell at index ``i``."""
 
-N_ACTIONS = 5
-"""Gridworld actions: 0 stay, 1 up, 2 down, 3 left, 4 right."""
+
+class Transition(NamedTuple):
+    """One step of one agent in the multi-agent environment, as :meth:`Learner.observe`
+    learns from it."""
+
+    joint: JointState
+    """The joint state the agent acted in."""
+    action: int
+    """The executed action (the shield's, when it replaced the proposal)."""
+    reward: float
+    """The reward the env returned for the step."""
+    next_joint: JointState
+    """The joint state after the step."""
+    done: bool
+    """The agent's episode ended in a terminal state (its goal): no bootstrapping. A
+    step-limit truncation is not ``done``."""
+    proposed: int | None = None
+    """The proposed action, when a shield replaced it (``None``: not replaced)."""
+    penalty: float = 0.0
+    """The shield penalty, the reward of the extra update of ``proposed``."""
 
 
 # ---------------------------------------------------------------- interface
@@ -69,25 +99,12 @@ class Learner(Protocol):
         """Agent ``i``'s action in ``joint`` (epsilon-greedy, or greedy if not ``explore``)."""
         ...
 
-    def observe(
-        self,
-        i: int,
-        joint: JointState,
-        action: int,
-        reward: float,
-        next_joint: JointState,
-        done: bool,
-        *,
-        proposed: int | None = None,
-        penalty: float = 0.0,
-    ) -> None:
-        """Learn from agent ``i``'s transition; ``action`` is the executed action.
+    def observe(self, i: int, t: Transition) -> None:
+        """Learn from agent ``i``'s transition ``t``.
 
-        ``done`` means agent ``i``'s episode ended in a terminal state (its goal):
-        no bootstrapping. A step-limit truncation is not ``done``. When a shield
-        replaced the proposal, ``proposed`` is the proposed action and ``penalty``
-        the shield penalty: an extra update of ``(state, proposed)`` with reward
-        ``penalty`` and the same next state follows.
+        When a shield replaced the proposal (``t.proposed`` set and not ``t.action``),
+        an extra update of ``(state, t.proposed)`` with reward ``t.penalty`` and the
+        same next state follows.
         """
         ...
 
@@ -139,36 +156,91 @@ class QConfig:
     """Multiplicative decay of epsilon per episode."""
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.alpha <= 1.0:
-            raise ValueError(f"alpha must be in (0, 1], not {self.alpha}")
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma must be in [0, 1], not {self.gamma}")
-        if not 0.0 <= self.epsilon_min <= self.epsilon <= 1.0:
-            raise ValueError(
-                f"need 0 <= epsilon_min <= epsilon <= 1, not {self.epsilon_min}, {self.epsilon}"
-            )
-        if not 0.0 < self.epsilon_decay <= 1.0:
-            raise ValueError(f"epsilon_decay must be in (0, 1], not {self.epsilon_decay}")
+        check_rates(self.alpha, self.gamma)
+        check_schedule("", self.epsilon, self.epsilon_min, self.epsilon_decay)
+
+
+def check_rates(alpha: float, gamma: float) -> None:
+    """The learning rate and discount factor of a learner's configuration.
+
+    Raises:
+        ExperimentError: ``alpha`` outside (0, 1] or ``gamma`` outside [0, 1].
+    """
+    if not 0.0 < alpha <= 1.0:
+        raise ExperimentError(f"the learning rate alpha must be in (0, 1], not {alpha}")
+    if not 0.0 <= gamma <= 1.0:
+        raise ExperimentError(f"the discount factor gamma must be in [0, 1], not {gamma}")
+
+
+def check_schedule(prefix: str, start: float, floor: float, decay: float) -> None:
+    """An epsilon schedule: ``start``, its floor and the per-episode decay.
+
+    Args:
+        prefix: the fields' prefix in the message (``""`` or ``"joint_"``).
+
+    Raises:
+        ExperimentError: not ``0 <= floor <= start <= 1`` or ``decay`` outside (0, 1].
+    """
+    if not 0.0 <= floor <= start <= 1.0:
+        raise ExperimentError(
+            f"need 0 <= {prefix}epsilon_min <= {prefix}epsilon <= 1, not {floor}, {start}"
+        )
+    if not 0.0 < decay <= 1.0:
+        raise ExperimentError(f"{prefix}epsilon_decay must be in (0, 1], not {decay}")
 
 
 class TabularLearner:
-    """The sizes, the generator and the zero local tables ``q[agent, cell, action]`` that
-    the tabular learners share (:class:`IndependentQ`, CQ-learning).
+    """What the tabular learners (:class:`IndependentQ`, CQ-learning) share: the sizes,
+    the generator, the zero local tables ``q[agent, cell, action]``, epsilon-greedy
+    choice on a row and the local Q-learning update.
+
+    Args:
+        n_agents: number of agents.
+        n_cells: number of cells.
+        n_actions: actions per agent.
+        rng: the only source of randomness (exploration).
+        alpha: the learning rate of :meth:`_local_update`.
+        gamma: the discount factor of :meth:`_local_update`.
 
     Raises:
-        ValueError: a size below 1.
+        ExperimentError: a size below 1.
     """
 
     def __init__(
-        self, n_agents: int, n_cells: int, n_actions: int, rng: np.random.Generator
+        self,
+        n_agents: int,
+        n_cells: int,
+        n_actions: int,
+        rng: np.random.Generator,
+        *,
+        alpha: float,
+        gamma: float,
     ) -> None:
         if n_agents < 1 or n_cells < 1 or n_actions < 1:
-            raise ValueError(f"bad sizes: {n_agents} agents, {n_cells} cells, {n_actions} actions")
+            raise ExperimentError(
+                f"a tabular learner needs at least one agent, cell and action, not "
+                f"{n_agents} agents, {n_cells} cells, {n_actions} actions"
+            )
         self.n_agents = n_agents
         self.n_cells = n_cells
         self.n_actions = n_actions
         self.rng = rng
         self.q = np.zeros((n_agents, n_cells, n_actions))
+        self.epsilon: list[float] = [1.0] * n_agents
+        self._alpha, self._gamma = alpha, gamma
+
+    def _choose(self, i: int, row: np.ndarray, explore: bool) -> int:
+        """Epsilon-greedy on ``row`` with agent ``i``'s epsilon (lowest index on ties)."""
+        if explore and self.rng.random() < self.epsilon[i]:
+            return int(self.rng.integers(self.n_actions))
+        return int(row.argmax())
+
+    def _local_update(
+        self, i: int, cell: int, action: int, reward: float, nxt: int, done: bool
+    ) -> None:
+        """Q-learning update of the local ``q[i, cell, action]`` (no bootstrap if ``done``)."""
+        target = reward if done else reward + self._gamma * float(self.q[i, nxt].max())
+        self.q[i, cell, action] += self._alpha * (target - self.q[i, cell, action])
 
 
 class IndependentQ(TabularLearner):
@@ -195,20 +267,11 @@ class IndependentQ(TabularLearner):
         rng: np.random.Generator,
         n_actions: int = N_ACTIONS,
     ) -> None:
-        super().__init__(n_agents, n_cells, n_actions, rng)
         self.config = config or QConfig()
+        super().__init__(
+            n_agents, n_cells, n_actions, rng, alpha=self.config.alpha, gamma=self.config.gamma
+        )
         self.epsilon = [self.config.epsilon] * n_agents
-
-    # -- helpers
-    def _choose(self, i: int, cell: int, explore: bool) -> int:
-        if explore and self.rng.random() < self.epsilon[i]:
-            return int(self.rng.integers(self.n_actions))
-        return int(self.q[i, cell].argmax())
-
-    def _update(self, i: int, cell: int, action: int, reward: float, nxt: int, done: bool) -> None:
-        c = self.config
-        target = reward if done else reward + c.gamma * float(self.q[i, nxt].max())
-        self.q[i, cell, action] += c.alpha * (target - self.q[i, cell, action])
 
     def _decay(self, i: int) -> None:
         c = self.config
@@ -217,25 +280,14 @@ class IndependentQ(TabularLearner):
     # -- Learner
     def act(self, i: int, joint: JointState, *, explore: bool = True) -> int:
         """Epsilon-greedy on ``Q_i[joint[i]]`` (greedy, lowest index on ties, if not explore)."""
-        return self._choose(i, joint[i], explore)
+        return self._choose(i, self.q[i, joint[i]], explore)
 
-    def observe(
-        self,
-        i: int,
-        joint: JointState,
-        action: int,
-        reward: float,
-        next_joint: JointState,
-        done: bool,
-        *,
-        proposed: int | None = None,
-        penalty: float = 0.0,
-    ) -> None:
+    def observe(self, i: int, t: Transition) -> None:
         """Q-learning update of ``Q_i[joint[i], action]`` (and of ``proposed``, see module doc)."""
-        s, s2 = joint[i], next_joint[i]
-        self._update(i, s, action, reward, s2, done)
-        if proposed is not None and proposed != action:
-            self._update(i, s, proposed, penalty, s2, done)
+        s, s2 = t.joint[i], t.next_joint[i]
+        self._local_update(i, s, t.action, t.reward, s2, t.done)
+        if t.proposed is not None and t.proposed != t.action:
+            self._local_update(i, s, t.proposed, t.penalty, s2, t.done)
 
     def end_episode(self) -> None:
         """Decay every agent's epsilon."""
@@ -245,13 +297,13 @@ class IndependentQ(TabularLearner):
     # -- SoloLearner
     def solo_act(self, i: int, cell: int, *, explore: bool = True) -> int:
         """Same as :meth:`act`: IQL only looks at the own cell anyway."""
-        return self._choose(i, cell, explore)
+        return self._choose(i, self.q[i, cell], explore)
 
     def solo_observe(
         self, i: int, cell: int, action: int, reward: float, next_cell: int, done: bool
     ) -> None:
         """Q-learning update of ``Q_i[cell, action]``."""
-        self._update(i, cell, action, reward, next_cell, done)
+        self._local_update(i, cell, action, reward, next_cell, done)
 
     def solo_end_episode(self, i: int) -> None:
         """Decay agent ``i``'s epsilon."""
@@ -296,13 +348,15 @@ def train_solo(
         The number of steps of each episode (``max_steps`` for a truncated one).
 
     Raises:
-        ValueError: ``episodes`` < 0, ``max_steps`` < 1, or an empty start sequence.
+        ExperimentError: ``episodes`` < 0, ``max_steps`` < 1, or an empty start sequence.
     """
     if episodes < 0 or max_steps < 1:
-        raise ValueError(f"need episodes >= 0 and max_steps >= 1, not {episodes}, {max_steps}")
+        raise ExperimentError(
+            f"the solo phase needs episodes >= 0 and max_steps >= 1, not {episodes}, {max_steps}"
+        )
     starts = [start_cell] if isinstance(start_cell, int) else list(start_cell)
     if not starts:
-        raise ValueError("empty sequence of start cells")
+        raise ExperimentError("the solo phase got no start cells: give at least one")
     lengths = []
     for _ in range(episodes):
         cell = starts[0] if len(starts) == 1 else starts[int(rng.integers(len(starts)))]
@@ -353,63 +407,20 @@ class WelchResult(NamedTuple):
     """Two-sided p-value."""
 
 
-def _betacf(a: float, b: float, x: float) -> float:
-    """Continued fraction of the incomplete beta function (modified Lentz)."""
-    tiny = 1e-300
-    qab, qap, qam = a + b, a + 1.0, a - 1.0
-    c, d = 1.0, 1.0 - qab * x / qap
-    d = 1.0 / (d if abs(d) > tiny else tiny)
-    h = d
-    for m in range(1, 500):
-        m2 = 2 * m
-        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        h *= d * c
-        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        delta = d * c
-        h *= delta
-        if abs(delta - 1.0) < 1e-15:
-            break
-    return h
-
-
-def _betainc(a: float, b: float, x: float) -> float:
-    """Regularized incomplete beta function ``I_x(a, b)``."""
-    if x <= 0.0:
-        return 0.0
-    if x >= 1.0:
-        return 1.0
-    ln_front = (
-        math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
-    )
-    front = math.exp(ln_front)
-    if x < (a + 1.0) / (a + b + 2.0):
-        return front * _betacf(a, b, x) / a
-    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
-
-
 def student_t_sf(t: float, df: float) -> float:
-    """Two-sided tail ``P(|T| >= |t|)`` of Student's t with ``df`` (> 0, real) degrees of freedom.
-
-    ``I_{df/(df+t^2)}(df/2, 1/2)``; the normal tail for ``df`` > 1e7.
+    """Two-sided tail ``P(|T| >= |t|)`` of Student's t with ``df`` (> 0, real) degrees of
+    freedom (scipy's ``stats.t.sf``, the one t distribution the package uses).
 
     Raises:
-        ValueError: ``df`` <= 0 or nan.
+        ExperimentError: ``df`` <= 0 or nan.
     """
+    from scipy import stats
+
     if not df > 0.0:
-        raise ValueError(f"degrees of freedom must be > 0, not {df}")
+        raise ExperimentError(f"degrees of freedom must be > 0, not {df}")
     if math.isinf(t):
         return 0.0
-    if df > 1e7:
-        return math.erfc(abs(t) / math.sqrt(2.0))
-    return _betainc(0.5 * df, 0.5, df / (df + t * t))
+    return float(min(1.0, 2.0 * stats.t.sf(abs(t), df)))
 
 
 def welch_t_test(a: Sequence[float], b: Sequence[float]) -> WelchResult:
@@ -431,13 +442,13 @@ def welch_t_test(a: Sequence[float], b: Sequence[float]) -> WelchResult:
         ``t``, ``df`` and the two-sided p-value.
 
     Raises:
-        ValueError: an empty sample.
+        ExperimentError: an empty sample.
     """
     xa = np.asarray(a, dtype=float)
     xb = np.asarray(b, dtype=float)
     na, nb = xa.size, xb.size
     if na < 1 or nb < 1:
-        raise ValueError(f"Welch's test needs non-empty samples, got sizes {na} and {nb}")
+        raise ExperimentError(f"Welch's test needs non-empty samples, got sizes {na} and {nb}")
     ma, mb = float(xa.mean()), float(xb.mean())
     va = float(xa.var(ddof=1)) if na > 1 else 0.0
     vb = float(xb.var(ddof=1)) if nb > 1 else 0.0

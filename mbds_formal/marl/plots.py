@@ -16,14 +16,41 @@ from __future__ import annotations
 
 import io
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from mbds_formal.marl.experiment import RunResult
-
 __all__ = ["curves", "learning_figure", "learning_plot"]
+
+
+class _Episode(Protocol):
+    """What a figure reads of an episode (:class:`mbds_formal.marl.results.EpisodeRecord`)."""
+
+    @property
+    def ret(self) -> float: ...
+    @property
+    def collisions(self) -> int: ...
+    @property
+    def steps(self) -> int: ...
+    @property
+    def arrived(self) -> bool: ...
+
+
+class _Config(Protocol):
+    @property
+    def method(self) -> str: ...
+
+
+class PlottedRun(Protocol):
+    """What a figure reads of a run (:class:`mbds_formal.marl.results.RunResult`): its
+    method and its episodes. A protocol, so that this module imports nothing of the
+    experiment and :mod:`mbds_formal.marl.results` may import it to draw the figures."""
+
+    @property
+    def config(self) -> _Config: ...
+    @property
+    def episodes(self) -> Sequence[_Episode]: ...
+
 
 _COLORS = {
     "cq": "tab:gray",
@@ -37,7 +64,7 @@ _COLORS = {
 }
 
 
-def curves(run: RunResult) -> dict[str, np.ndarray]:
+def curves(run: PlottedRun) -> dict[str, np.ndarray]:
     """The three per-episode curves of one run (``max_return``, ``collisions``, ``min_steps``)."""
     ret = np.array([e.ret for e in run.episodes], dtype=float)
     col = np.array([e.collisions for e in run.episodes], dtype=float)
@@ -51,7 +78,7 @@ def curves(run: RunResult) -> dict[str, np.ndarray]:
     }
 
 
-def learning_figure(results: Sequence[RunResult], title: str) -> bytes:
+def learning_figure(results: Sequence[PlottedRun], title: str) -> bytes:
     """The three panels for the runs of one map (grouped by method), as PNG bytes."""
     import matplotlib.pyplot as plt
 
@@ -62,14 +89,14 @@ def learning_figure(results: Sequence[RunResult], title: str) -> bytes:
     return buf.getvalue()
 
 
-def learning_plot(results: Sequence[RunResult], title: str):  # noqa: ANN201 - a Figure
+def learning_plot(results: Sequence[PlottedRun], title: str):  # noqa: ANN201 - a Figure
     """The Matplotlib figure of :func:`learning_figure` (close it with ``plt.close``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    methods: dict[str, list[RunResult]] = {}
+    methods: dict[str, list[PlottedRun]] = {}
     for r in results:
         methods.setdefault(r.config.method, []).append(r)
     panels = (  # (curve, panel title, y label)

@@ -12,9 +12,11 @@ the agents' actions and the environment:
   actions; every agent whose action was replaced gets ``penalty`` added to its
   reward, so that it learns to avoid proposing it.
 - ``mode="mask"``: every info also carries ``"action_mask"``, an ``int8`` array
-  of length 5 with 1 for the actions the shield allows at the *next* decision
-  (PettingZoo's convention; the observation space is unchanged). The mask comes
-  from ``shielding.safe_actions(state)`` — per agent, the actions that appear in
+  as long as the agent's action space (``Discrete(n)``), with 1 for the actions the
+  shield allows at the *next* decision (PettingZoo's convention; the observation
+  space is unchanged). The scheme must declare the ``safe_actions`` capability
+  (:mod:`mbds_formal.shields.interface`); the mask comes from
+  ``shielding.safe_actions(state)`` — per agent, the actions that appear in
   at least one safe joint action of its shield group. The shield still decides
   every step (a safety net: a per-agent mask cannot rule out a bad *combination*
   of allowed actions), but no penalty is added: an agent that sampled from its
@@ -45,16 +47,28 @@ from mbds_formal.envs.abstraction import FiniteAbstraction, JointAction, State
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.spec import Spec
 from mbds_formal.marl.monitor import RuntimeMonitor
-from mbds_formal.shields.check import Shielding
+from mbds_formal.shields.interface import (
+    MaskingShielding,
+    Shielding,
+    missing_capability,
+    supports,
+)
 from mbds_formal.shields.obligations import CompiledSpec
 
-__all__ = ["ShieldableEnv", "ShieldedParallelEnv", "MonitoredParallelEnv", "N_ACTIONS"]
-
-N_ACTIONS = 5
-"""Length of an action mask (the gridworld's actions 0..4)."""
+__all__ = ["ShieldableEnv", "ShieldedParallelEnv", "MonitoredParallelEnv", "StepResult"]
 
 Mode = Literal["substitute", "mask"]
 MonitorArg = RuntimeMonitor | Spec | CompiledSpec | None
+
+StepResult = tuple[
+    dict[str, Any],
+    dict[str, float],
+    dict[str, bool],
+    dict[str, bool],
+    dict[str, dict[str, Any]],
+]
+"""What a parallel environment's ``step`` returns: observations, rewards, terminations,
+truncations and infos, each keyed by agent."""
 
 
 @runtime_checkable
@@ -100,8 +114,8 @@ class ShieldedParallelEnv(_Delegating):
         env: the environment (observation/action spaces, agents, render, close and
             state are its own).
         shielding: the scheme (``reset(state)``; ``step(state, proposed)`` ->
-            ``(executed, replaced)``; in mask mode also ``safe_actions(state)`` -> one
-            ``frozenset`` of actions per agent).
+            ``(executed, replaced)``); mask mode needs one that declares the
+            ``safe_actions`` capability (:mod:`mbds_formal.shields.interface`).
         mode: ``"substitute"`` or ``"mask"`` (module docstring).
         penalty: added to the reward of every agent whose action was replaced
             (substitute mode only).
@@ -116,7 +130,8 @@ class ShieldedParallelEnv(_Delegating):
 
     Raises:
         ShieldError: ``env`` is not a :class:`ShieldableEnv`, ``shielding`` lacks
-            ``reset``/``step`` (or ``safe_actions`` in mask mode), or ``mode`` is unknown.
+            ``reset``/``step`` (or does not declare ``safe_actions`` in mask mode), or
+            ``mode`` is unknown.
     """
 
     def __init__(
@@ -141,13 +156,17 @@ class ShieldedParallelEnv(_Delegating):
             )
         if mode not in ("substitute", "mask"):
             raise ShieldError(f"unknown shield mode {mode!r}: expected 'substitute' or 'mask'")
-        need = ["reset", "step"] + (["safe_actions"] if mode == "mask" else [])
-        lacking = [m for m in need if not callable(getattr(shielding, m, None))]
+        lacking = [m for m in ("reset", "step") if not callable(getattr(shielding, m, None))]
         if lacking:
             raise ShieldError(
-                f"{type(shielding).__name__} is not a shielding scheme for mode {mode!r}: "
-                f"it lacks {', '.join(lacking)}()"
+                f"{type(shielding).__name__} is not a shielding scheme: it lacks "
+                f"{', '.join(m + '()' for m in lacking)}"
             )
+        self._masking: MaskingShielding | None = None
+        if supports(shielding, "safe_actions"):
+            self._masking = shielding
+        elif mode == "mask":
+            raise missing_capability(shielding, "safe_actions", "mode 'mask'")
         super().__init__(env)
         self.shielding = shielding
         self.mode: Mode = mode
@@ -170,18 +189,18 @@ class ShieldedParallelEnv(_Delegating):
         with no allowed action (never, for a correct shield) also gets *stay* only.
 
         Raises:
-            ShieldError: the scheme has no ``safe_actions``, or returned the wrong length.
+            ShieldError: the scheme does not declare ``safe_actions``, or returned the
+                wrong length.
         """
-        safe_actions = getattr(self.shielding, "safe_actions", None)
-        if safe_actions is None:
-            raise ShieldError(f"{type(self.shielding).__name__} has no safe_actions()")
+        if self._masking is None:
+            raise missing_capability(self.shielding, "safe_actions", "action_masks()")
         agents = self.env.possible_agents
-        safe = tuple(safe_actions(self.env.abstract_state()))
+        safe = tuple(self._masking.safe_actions(self.env.abstract_state()))
         if len(safe) != len(agents):
             raise ShieldError(f"safe_actions gave {len(safe)} action sets for {len(agents)} agents")
         out = {}
         for a, allowed, frozen in zip(agents, safe, self._frozen(), strict=True):
-            mask = np.zeros(N_ACTIONS, dtype=np.int8)
+            mask = np.zeros(int(self.env.action_space(a).n), dtype=np.int8)
             for act in () if frozen else allowed:
                 mask[int(act)] = 1
             if not mask.any():
@@ -215,15 +234,7 @@ class ShieldedParallelEnv(_Delegating):
         self._add_masks(infos)
         return obs, infos
 
-    def step(
-        self, actions: dict[str, Any]
-    ) -> tuple[
-        dict[str, Any],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def step(self, actions: dict[str, Any]) -> StepResult:
         """Shield the agents' actions, then step the environment with the executed ones.
 
         Args:
@@ -348,15 +359,7 @@ class MonitoredParallelEnv(_Delegating):
         _report(infos, self.monitor, self.env, self.monitor.reset(self.env.abstract_state()))
         return obs, infos
 
-    def step(
-        self, actions: dict[str, Any]
-    ) -> tuple[
-        dict[str, Any],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def step(self, actions: dict[str, Any]) -> StepResult:
         """Step the environment with ``actions``; the monitor reads the executed step."""
         if not self.env.agents:
             return self.env.step(actions)

@@ -11,9 +11,12 @@ and every shield is anchored at the product state (state, automaton states).
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from mbds_formal.envs.abstraction import FiniteAbstraction, JointAction, State, all_agents
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.spec import Spec
+from mbds_formal.shields.interface import EVERY, Capabilities
 from mbds_formal.shields.kstep import KStepShield, ShieldGame, check_duration
 from mbds_formal.shields.obligations import CompiledSpec, Memory, ObligationTracker
 from mbds_formal.symbolic.backend import BackendName
@@ -39,6 +42,8 @@ class CentralizedShielding:
         recomputations: how many shields were synthesized so far.
         interventions: how many agent actions were replaced so far.
     """
+
+    capabilities: ClassVar[Capabilities] = EVERY  # snapshot/restore, safe_actions, counters
 
     def __init__(
         self,
@@ -110,7 +115,7 @@ class CentralizedShielding:
 
     def safe_actions(self, state: State) -> tuple[frozenset[int], ...]:
         """Per agent, the actions it has in some joint action :meth:`step` would execute
-        unchanged in ``state`` now (see :class:`~mbds_formal.shields.check.MaskingShielding`).
+        unchanged in ``state`` now (see :class:`~mbds_formal.shields.interface.MaskingShielding`).
 
         Does not advance the clock; on expiry or escape it synthesizes the shield that
         :meth:`step` would synthesize (once: the next ``step`` reuses it).

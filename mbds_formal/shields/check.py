@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import NamedTuple
 
 from mbds_formal.envs.abstraction import (
     FiniteAbstraction,
@@ -23,44 +23,15 @@ from mbds_formal.envs.abstraction import (
     joint_actions,
 )
 from mbds_formal.errors import MbdsError, ShieldError
+from mbds_formal.shields.interface import Shielding, missing_capability, supports
 from mbds_formal.shields.obligations import CompiledSpec, ObligationTracker
 
 __all__ = [
-    "MaskingShielding",
-    "Shielding",
     "TraceStep",
     "ClosedLoopReport",
     "check_shielding",
     "explore_closed_loop",
 ]
-
-
-class Shielding(Protocol):
-    """The interface every shielding scheme shares.
-
-    Optional: ``snapshot()`` / ``restore(snap)`` (used by :func:`check_shielding`) and
-    ``safe_actions(state)`` (see :class:`MaskingShielding`); the built-in schemes have both.
-    """
-
-    def reset(self, state: State) -> None: ...
-
-    def step(self, state: State, proposed: JointAction) -> tuple[JointAction, tuple[bool, ...]]: ...
-
-
-@runtime_checkable
-class MaskingShielding(Shielding, Protocol):
-    """A scheme that can also tell, before a step, which actions it would let through.
-
-    ``safe_actions(state)[i]`` is the set of actions ``a`` of agent ``i`` (global agent
-    order) such that some joint proposal in which agent ``i`` proposes ``a`` is executed
-    unchanged by ``step(state, proposal)`` now; an action outside the set is changed in
-    every joint proposal. It does not advance the scheme's clock: ``safe_actions`` then
-    ``step`` gives the same result as ``step`` alone (a scheme may build the shields
-    ``step`` would build for this state, once). It raises where ``step`` would (no safe
-    joint action). Used for action masks (``infos[agent]["action_mask"]``).
-    """
-
-    def safe_actions(self, state: State) -> tuple[frozenset[int], ...]: ...
 
 
 class TraceStep(NamedTuple):
@@ -112,7 +83,8 @@ def explore_closed_loop(
     """Explore the reachable closed loop breadth first, against every joint proposal.
 
     A closed-loop state is (abstraction state, the scheme's :meth:`snapshot`, the automaton
-    state of every obligation of ``spec``); the scheme must have ``snapshot``/``restore``.
+    state of every obligation of ``spec``); the scheme must declare the ``snapshot``
+    capability (:mod:`mbds_formal.shields.interface`).
     From each, every joint action is proposed, and every successor the abstraction allows
     for the executed joint action is checked: the abstraction's ``is_safe`` and
     ``is_safe_transition``, and every obligation's explicit automaton
@@ -130,19 +102,19 @@ def explore_closed_loop(
         max_nodes: give up (ShieldError) after this many closed-loop states.
 
     Raises:
-        ShieldError: the scheme has no snapshots, or the search exceeded ``max_nodes``.
+        ShieldError: the scheme does not declare ``snapshot``, or the search exceeded
+            ``max_nodes``.
     """
-    if not (hasattr(shielding, "snapshot") and hasattr(shielding, "restore")):
-        raise ShieldError(
-            f"{type(shielding).__name__} has no snapshot()/restore(): the exhaustive check "
-            "branches on them (use check_shielding with a depth)"
+    if not supports(shielding, "snapshot"):
+        raise missing_capability(
+            shielding, "snapshot", "the exhaustive closed-loop check (else check_shielding)"
         )
     obligations = [] if spec is None else list(spec.obligations)
     tracker = ObligationTracker(obligations, abstraction)
     proposals = joint_actions(abstraction)
     valid = set(proposals)
-    snap_of = shielding.snapshot  # type: ignore[attr-defined]
-    restore = shielding.restore  # type: ignore[attr-defined]
+    snap_of = shielding.snapshot
+    restore = shielding.restore
     parent: dict[_Node, tuple[_Node, JointAction, JointAction] | None] = {}
     explored = steps = 0
     complete = True
@@ -238,9 +210,9 @@ def check_shielding(
     A violation is: an unsafe state (``is_safe`` false), an unsafe transition
     (``is_safe_transition`` false), an obligation of ``spec`` whose explicit automaton
     reaches its sink, an executed joint action that is not a joint action of the
-    agents, or the shield failing to answer (raising). Schemes with
-    ``snapshot()``/``restore(snap)`` are searched by :func:`explore_closed_loop`;
-    others by replaying every prefix from ``reset``.
+    agents, or the shield failing to answer (raising). Schemes that declare the
+    ``snapshot`` capability (:mod:`mbds_formal.shields.interface`) are searched by
+    :func:`explore_closed_loop`; others by replaying every prefix from ``reset``.
 
     Args:
         shielding: the scheme under test (its state is changed by the search).
@@ -256,7 +228,7 @@ def check_shielding(
     Raises:
         ShieldError: the search exceeded ``max_nodes``.
     """
-    if hasattr(shielding, "snapshot") and hasattr(shielding, "restore"):
+    if supports(shielding, "snapshot"):
         return explore_closed_loop(
             shielding, abstraction, initial_states, spec=spec, depth=depth, max_nodes=max_nodes
         ).trace

@@ -41,10 +41,12 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
+from typing import Any, ClassVar
 
 from mbds_formal.envs.abstraction import Group, JointAction, LocalizableAbstraction, State
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.spec import Spec
+from mbds_formal.shields.interface import EVERY, Capabilities
 from mbds_formal.shields.kstep import check_duration
 from mbds_formal.shields.local import GroupShield, GroupShieldFactory
 from mbds_formal.shields.obligations import (
@@ -56,7 +58,7 @@ from mbds_formal.shields.obligations import (
 )
 from mbds_formal.symbolic.backend import BackendName
 
-__all__ = ["DynamicShielding", "GroupShield", "GroupShieldFactory", "ObligationWatch"]
+__all__ = ["DynamicShielding", "GroupSchemeSnapshots", "ObligationWatch", "cluster_agents"]
 
 
 class ObligationWatch:
@@ -217,7 +219,30 @@ class ObligationWatch:
         return sorted(tuple(sorted(a)) for a in merged.values())
 
 
-class DynamicShielding:
+class GroupSchemeSnapshots:
+    """``snapshot()``/``restore(snap)`` of the schemes that shield groups (dynamic and
+    factored): their shield map (``shields``), the automaton states of their
+    :class:`ObligationWatch` and whether a step is pending. The closed-loop checker
+    branches on these (capability ``snapshot``)."""
+
+    shields: dict[Any, Any]
+    watch: ObligationWatch
+
+    def snapshot(self) -> tuple:
+        """The current shields (with their ages) and the automaton states (hashable)."""
+        return (
+            tuple(sorted(self.shields.items())),
+            self.watch.tracker.memory,
+            self.watch.pending,
+        )
+
+    def restore(self, snap: tuple) -> None:
+        """Go back to a :meth:`snapshot`."""
+        shields, self.watch.tracker.memory, self.watch.pending = snap
+        self.shields = dict(shields)
+
+
+class DynamicShielding(GroupSchemeSnapshots):
     """Dynamic shielding (Algorithm 1): cluster, merge/split/recompute, shield.
 
     Args:
@@ -245,6 +270,8 @@ class DynamicShielding:
         ShieldError: not a localizable abstraction, ``k < 1``, ``radius`` too small, or
             a spec that does not fit the abstraction (positioned).
     """
+
+    capabilities: ClassVar[Capabilities] = EVERY  # snapshot/restore, safe_actions, counters
 
     def __init__(
         self,
@@ -399,7 +426,7 @@ class DynamicShielding:
 
     def safe_actions(self, state: State) -> tuple[frozenset[int], ...]:
         """Per agent, the actions it has in some joint action :meth:`step` would execute
-        unchanged in ``state`` now (see :class:`~mbds_formal.shields.check.MaskingShielding`).
+        unchanged in ``state`` now (see :class:`~mbds_formal.shields.interface.MaskingShielding`).
 
         Groups are shielded independently and a group's proposal passes iff it is one of
         its shield's safe joint actions, so agent ``i``'s set is the projection of its
@@ -420,20 +447,6 @@ class DynamicShielding:
             for i, a in zip(g, sets, strict=True):
                 out[i] = a
         return tuple(out)
-
-    # the closed-loop checker branches on the manager's state through these
-    def snapshot(self) -> tuple:
-        """The current shield set and the automaton states (hashable)."""
-        return (
-            tuple(sorted(self.shields.items())),
-            self.watch.tracker.memory,
-            self.watch.pending,
-        )
-
-    def restore(self, snap: tuple) -> None:
-        """Go back to a :meth:`snapshot`."""
-        shields, self.watch.tracker.memory, self.watch.pending = snap
-        self.shields = dict(shields)
 
 
 def cluster_agents(

@@ -52,13 +52,16 @@ built-in collision and obstacle obligations are kept by the border protocol abov
 from __future__ import annotations
 
 import itertools
+from typing import ClassVar
 
 from mbds_formal.envs.abstraction import Group, JointAction, State
 from mbds_formal.envs.gridworld import STAY, GridworldAbstraction
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.spec import Spec
-from mbds_formal.shields.dynamic import GroupShield, GroupShieldFactory, ObligationWatch
-from mbds_formal.shields.kstep import check_duration, nearest_by_search
+from mbds_formal.shields.dynamic import GroupSchemeSnapshots, ObligationWatch
+from mbds_formal.shields.interface import EVERY, Capabilities
+from mbds_formal.shields.kstep import check_duration, nearest
+from mbds_formal.shields.local import GroupShield, GroupShieldFactory
 from mbds_formal.shields.obligations import CompiledSpec, compile_spec
 from mbds_formal.symbolic.backend import BackendName
 
@@ -67,7 +70,7 @@ __all__ = ["FactoredShielding"]
 Region = int
 
 
-class FactoredShielding:
+class FactoredShielding(GroupSchemeSnapshots):
     """One shield per fixed ``region_size`` x ``region_size`` region (module docstring).
 
     Args:
@@ -93,6 +96,8 @@ class FactoredShielding:
         ShieldError: not a gridworld, ``k < 1``, ``region_size < 1``, ``capacity < 1``, or
             a spec obligation over several agents (positioned, module docstring).
     """
+
+    capabilities: ClassVar[Capabilities] = EVERY  # snapshot/restore, safe_actions, counters
 
     def __init__(
         self,
@@ -290,7 +295,7 @@ class FactoredShielding:
 
     def safe_actions(self, state: State) -> tuple[frozenset[int], ...]:
         """Per agent, the actions it has in some joint proposal that :meth:`step` would execute
-        unchanged in ``state`` now (see :class:`~mbds_formal.shields.check.MaskingShielding`),
+        unchanged in ``state`` now (see :class:`~mbds_formal.shields.interface.MaskingShielding`),
         border logic included: an action whose crossing would be refused is not in the set.
 
         A proposal passes unchanged iff every region's part is one of its phase-1
@@ -354,7 +359,7 @@ class FactoredShielding:
         for reg, (group, gs, t) in self.shields.items():
             robust = self._robust(reg, group, gs, t, cells)
             prop = tuple(proposed[i] for i in group)
-            choice = nearest_by_search(prop, robust.__contains__, gs.shield.game.ranks)
+            choice = nearest(prop, robust, gs.shield.game.ranks)
             for i, a in zip(group, choice, strict=True):
                 out[i] = a
         # phase 2: the entered regions decide the crossings, in agent order
@@ -365,17 +370,3 @@ class FactoredShielding:
         flags = tuple(p != a for p, a in zip(proposed, out, strict=True))
         self.interventions += sum(flags)
         return tuple(out), flags
-
-    # the closed-loop checker branches on the manager's state through these
-    def snapshot(self) -> tuple:
-        """The region shields, their ages and the automaton states (hashable)."""
-        return (
-            tuple(sorted(self.shields.items())),
-            self.watch.tracker.memory,
-            self.watch.pending,
-        )
-
-    def restore(self, snap: tuple) -> None:
-        """Go back to a :meth:`snapshot`."""
-        shields, self.watch.tracker.memory, self.watch.pending = snap
-        self.shields = dict(shields)

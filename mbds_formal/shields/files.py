@@ -12,18 +12,12 @@ A shield file (``"format": "mbds-shield", "version": 1``)::
      "machines": [{"group": [0, 1], "states": [[t, [cell, ...]], ...],
                    "edges": [[src, output, dst, [input, ...]], ...]}, ...]}
 
-A machine is the explicit Mealy machine of one k-step shield enumerated from
-its anchor (state 0, at ``t = 0``): states are ``(t, cells of the group's
-agents)`` for ``t = 0 .. k-1`` (cells as ``row * cols + col``); an edge ``[src,
-output, dst, inputs]`` says that in state ``src`` every proposed joint action in
-``inputs`` is executed as ``output`` and leads to state ``dst`` (``-1`` after
-the last step of the horizon, where the shield is recomputed). Joint actions are
-codes: agent actions (0 stay, 1 up, 2 down, 3 left, 4 right) as base-5 digits,
-the group's first agent most significant. In every state the inputs of all
-edges are exactly ``0 .. 5^m - 1``, each once. ``central`` stores one machine over
-every agent; ``factored`` and ``dynamic`` store the machine of each initial
-group's shield (the region groups, resp. the initial clusters) plus their
-``config``, from which :func:`build_scheme` rebuilds the scheme.
+A machine is a :class:`~mbds_formal.shields.mealy.MealyMachine` (states, edges and
+joint-action codes are described in :mod:`mbds_formal.shields.mealy`). ``central``
+stores one machine over every agent; ``factored`` and ``dynamic`` store the machine of
+each initial group's shield (the region groups, resp. the initial clusters) plus their
+``config``, from which :func:`mbds_formal.shields.schemes.from_file` rebuilds the
+scheme; :func:`mbds_formal.shields.schemes.synthesize` writes them.
 
 ``.npz`` files hold the same data as arrays (``header``: the JSON without the
 machines; per machine ``m{i}_group``, ``m{i}_states`` (t then cells),
@@ -35,9 +29,7 @@ and raises :class:`~mbds_formal.errors.FormatError`; nothing is ever unpickled.
 from __future__ import annotations
 
 import io
-import itertools
 import json
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,94 +37,23 @@ from typing import Any
 import numpy as np
 
 from mbds_formal.envs.gridmap import GridMap, parse_map
-from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.gridworld import N_ACTIONS, GridworldAbstraction
 from mbds_formal.errors import FormatError, ShieldError
-from mbds_formal.shields.kstep import nearest_by_search
-from mbds_formal.shields.obligations import CompiledSpec, Obligation
+from mbds_formal.shields.mealy import MealyMachine
+from mbds_formal.shields.obligations import CompiledSpec
 
 __all__ = [
     "FORMAT",
     "VERSION",
-    "SCHEMES",
-    "MealyMachine",
     "ShieldFile",
-    "encode_action",
-    "decode_action",
-    "fast_nearest",
-    "enumerate_mealy",
     "dump_json",
     "save",
     "load",
     "loads",
-    "to_dot",
-    "verify_machine",
-    "build_scheme",
-    "synthesize",
 ]
 
 FORMAT = "mbds-shield"
 VERSION = 1
-SCHEMES = ("central", "factored", "dynamic")
-N_ACTIONS = 5
-
-Cells = tuple[int, ...]
-
-
-def encode_action(joint: Sequence[int]) -> int:
-    """The code of a joint action (base-5 digits, first agent most significant)."""
-    code = 0
-    for a in joint:
-        code = code * N_ACTIONS + int(a)
-    return code
-
-
-def decode_action(code: int, m: int) -> tuple[int, ...]:
-    """The joint action of ``m`` agents with ``code``."""
-    out = []
-    for _ in range(m):
-        code, a = divmod(code, N_ACTIONS)
-        out.append(a)
-    return tuple(reversed(out))
-
-
-def fast_nearest(
-    proposal: tuple[int, ...], allowed: frozenset, ranks: Sequence[dict[int, int]]
-) -> tuple[int, ...]:
-    """Same answer as :func:`mbds_formal.shields.kstep.nearest`, by search over changes
-    (:func:`mbds_formal.shields.kstep.nearest_by_search` with set membership)."""
-    return nearest_by_search(proposal, allowed.__contains__, ranks)
-
-
-@dataclass
-class MealyMachine:
-    """The explicit Mealy machine of one k-step shield (module docstring).
-
-    ``monitors`` names the spec obligations with memory that the shield carries;
-    ``memory[n]`` is their automaton states in state ``n`` (empty tuples when none).
-    """
-
-    group: tuple[int, ...]
-    states: list[tuple[int, Cells]]
-    edges: list[tuple[int, int, int, tuple[int, ...]]]
-    monitors: tuple[str, ...] = ()
-    memory: list[tuple[int, ...]] = field(default_factory=list)
-
-    def memory_of(self, n: int) -> tuple[int, ...]:
-        return self.memory[n] if self.memory else ()
-
-    def changed(self) -> tuple[int, list[int]]:
-        """(inputs whose output differs, per agent of the group: inputs changing its action)."""
-        m = len(self.group)
-        total, per = 0, [0] * m
-        for _src, out, _dst, inputs in self.edges:
-            oa = decode_action(out, m)
-            for code in inputs:
-                if code == out:
-                    continue
-                total += 1
-                for n, (p, a) in enumerate(zip(decode_action(code, m), oa, strict=True)):
-                    per[n] += p != a
-        return total, per
 
 
 @dataclass
@@ -163,79 +84,6 @@ class ShieldFile:
 
         spec = parse_spec(self.spec_text, self.spec, params={"N": self.agents})
         return compile_spec(spec, ab or GridworldAbstraction(self.grid, self.agents))
-
-
-def enumerate_mealy(
-    allowed: Callable[..., frozenset],
-    base: GridworldAbstraction,
-    group: Sequence[int],
-    start: Cells,
-    k: int,
-    *,
-    monitors: Sequence[Obligation] = (),
-    memory: tuple[int, ...] = (),
-    max_states: int = 20_000,
-) -> MealyMachine:
-    """Enumerate a k-step shield's Mealy machine from its anchor ``start`` (``t = 0``).
-
-    Args:
-        allowed: ``(t, cells, memory) -> safe joint actions`` of the shield (``memory``:
-            the automaton states of ``monitors``; ``(t, cells)`` when there are none).
-        base: the gridworld (for successors).
-        group: the agents (global ids) the machine is for.
-        start: their cells.
-        k: the horizon.
-        monitors: the carried obligations with memory, stepped explicitly on each
-            successor (their automaton states are part of the machine's states).
-        memory: their automaton states at the anchor.
-        max_states: refuse larger machines (ShieldError) — lower ``k`` or the agents.
-    """
-    m = len(group)
-    group = tuple(group)
-    ranks = [{a: a for a in range(N_ACTIONS)} for _ in range(m)]
-    first = (0, tuple(start), tuple(memory))
-    ids: dict[tuple[int, Cells, tuple[int, ...]], int] = {first: 0}
-    states: list[tuple[int, Cells, tuple[int, ...]]] = [first]
-    edges: list[tuple[int, int, int, tuple[int, ...]]] = []
-    props = list(itertools.product(range(N_ACTIONS), repeat=m))
-    n = 0
-    while n < len(states):
-        t, cells, mem = states[n]
-        ok = allowed(t, cells, mem) if monitors else allowed(t, cells)
-        if not ok:
-            raise ShieldError(f"no safe joint action at step {t} in cells {cells}")
-        by_out: dict[tuple[int, ...], list[int]] = {}
-        for p in props:
-            by_out.setdefault(fast_nearest(p, ok, ranks), []).append(encode_action(p))
-        for out in sorted(by_out):
-            nxt = tuple(base.move(c, a) for c, a in zip(cells, out, strict=True))
-            if t + 1 < k:
-                if monitors:
-                    val = base.valuation(tuple((c,) for c in nxt), group)
-                    nmem = tuple(o.step(q, val) for o, q in zip(monitors, mem, strict=True))
-                else:
-                    nmem = ()
-                key = (t + 1, nxt, nmem)
-                dst = ids.get(key)
-                if dst is None:
-                    if len(states) >= max_states:
-                        raise ShieldError(
-                            f"the Mealy machine has more than {max_states} states: "
-                            "lower k or the number of agents"
-                        )
-                    dst = ids[key] = len(states)
-                    states.append(key)
-            else:
-                dst = -1
-            edges.append((n, encode_action(out), dst, tuple(by_out[out])))
-        n += 1
-    return MealyMachine(
-        group,
-        [(t, c) for t, c, _ in states],
-        edges,
-        tuple(o.name for o in monitors),
-        [q for *_, q in states] if monitors else [],
-    )
 
 
 # ---------------------------------------------------------------- writing
@@ -309,6 +157,14 @@ def save(sf: ShieldFile, path: str | Path) -> None:
 # ---------------------------------------------------------------- reading
 
 
+def _stored_schemes() -> tuple[str, ...]:
+    """The registered schemes whose shields a file can hold (the registry builds schemes
+    from files, so it imports this module: read lazily)."""
+    from mbds_formal.shields.schemes import stored_names
+
+    return stored_names()
+
+
 class _V:
     """Field validation with the file name and a JSON path in every message."""
 
@@ -361,8 +217,9 @@ def _from_header(head: Any, v: _V) -> tuple[ShieldFile, GridworldAbstraction]:
         raise v.fail("$", f"agents ({agents}) and k ({k}) must be >= 1")
     terminal = v.get(head, "terminal", bool, "$")
     scheme = v.get(head, "scheme", str, "$")
-    if scheme not in SCHEMES:
-        raise v.fail("$.scheme", f"expected one of {', '.join(SCHEMES)}, got {scheme!r}")
+    known = _stored_schemes()
+    if scheme not in known:
+        raise v.fail("$.scheme", f"expected one of {', '.join(known)}, got {scheme!r}")
     config = v.get(head, "config", dict, "$")
     spec = v.get(head, "spec", str, "$")
     start_raw = v.get(head, "start", list, "$")
@@ -547,240 +404,3 @@ def load(path: str | Path) -> ShieldFile:
     except UnicodeDecodeError:
         raise FormatError("not a UTF-8 text file", file=str(p)) from None
     return loads(text, str(p))
-
-
-# ---------------------------------------------------------------- DOT
-
-
-def to_dot(mm: MealyMachine, cols: int, *, max_inputs: int = 6) -> str:
-    """The Mealy machine in Graphviz DOT: nodes ``t: (r,c) ..``, edges ``inputs / output``.
-
-    Long input lists are cut to ``max_inputs`` codes followed by ``…(+n)``.
-    """
-    m = len(mm.group)
-    lines = ["digraph shield {", "  rankdir=LR;", '  node [shape=box, fontname="monospace"];']
-    for n, (t, cells) in enumerate(mm.states):
-        where = " ".join(f"({c // cols},{c % cols})" for c in cells)
-        lines.append(f'  s{n} [label="t={t}: {where}"];')
-    lines.append('  end [shape=doublecircle, label="recompute"];')
-    for src, out, dst, inputs in mm.edges:
-        shown = ",".join(str(c) for c in inputs[:max_inputs])
-        if len(inputs) > max_inputs:
-            shown += f"…(+{len(inputs) - max_inputs})"
-        out_s = "".join(str(a) for a in decode_action(out, m))
-        target = "end" if dst < 0 else f"s{dst}"
-        lines.append(f'  s{src} -> {target} [label="{shown} / {out_s}"];')
-    lines.append("}")
-    return "\n".join(lines) + "\n"
-
-
-# ---------------------------------------------------------------- independent check
-
-
-def verify_machine(sf: ShieldFile, mm: MealyMachine) -> list | None:
-    """Explore the machine from its start over every proposal, against the explicit gridworld
-    and the explicit automata of the file's spec.
-
-    Uses only the map (``GridworldAbstraction.move``, its obstacles) and the spec's
-    automata stepped on the cells (:class:`~mbds_formal.shields.obligations.Obligation`)
-    — never the BDDs. A violation is: an output that puts an agent on an obstacle or two
-    agents in one cell, two agents swapping cells, an obligation of the group's agents
-    whose automaton reaches its sink, a missing or repeated input, or an edge whose
-    target is not the successor state (at ``t + 1`` with the stepped automaton states,
-    or ``-1`` at the horizon).
-
-    Returns:
-        ``None`` if none is reachable, else the trace ``[(t, cells, input, output), ..]``
-        leading to it, its last element followed by a one-line reason string.
-    """
-    ab = GridworldAbstraction(sf.grid, sf.agents)
-    m = len(mm.group)
-    group = tuple(mm.group)
-    compiled = sf.compiled(ab)
-    carried = [] if compiled is None else compiled.carried(group, builtin=False)
-    by_name = {o.name: o for o in carried}
-    missing = [x for x in mm.monitors if x not in by_name]
-    if missing:
-        return [(0, mm.states[0][1], None, None), f"unknown obligation {missing[0]} in the machine"]
-    lacking = [o.name for o in carried if o.kind == "monitor" and o.name not in mm.monitors]
-    if lacking:
-        return [(0, mm.states[0][1], None, None), f"no automaton states for {lacking[0]}"]
-    where = {x: n for n, x in enumerate(mm.monitors)}
-    out_edges: dict[int, list] = {}
-    for e in mm.edges:
-        out_edges.setdefault(e[0], []).append(e)
-    parent: dict[int, tuple[int, int, int] | None] = {0: None}
-
-    def trace(n: int, last: tuple, why: str) -> list[tuple]:
-        steps = [last]
-        while parent[n] is not None:
-            src, inp, out = parent[n]  # type: ignore[misc]
-            t, cells = mm.states[src]
-            steps.append((t, cells, decode_action(inp, m), decode_action(out, m)))
-            n = src
-        return [*reversed(steps), why]
-
-    def val(cells: Cells) -> dict:
-        return ab.valuation(tuple((c,) for c in cells), group)
-
-    # the automaton state of every carried obligation: stored for the monitors; for the
-    # memoryless ones (invariants, one-step formulas) a function of the last cells
-    def automata(n: int) -> dict[str, int]:
-        cells = mm.states[n][1]
-        mem = mm.memory_of(n)
-        out = {}
-        for o in carried:
-            out[o.name] = mem[where[o.name]] if o.name in where else o.start(val(cells))
-        return out
-
-    todo = [0]
-    while todo:
-        n = todo.pop()
-        t, cells = mm.states[n]
-        here = (t, cells, None, None)
-        if len(set(cells)) != m or any(c in ab.obstacle_cells for c in cells):
-            return trace(n, here, "unsafe state")
-        qs = automata(n)
-        bad = [o.name for o in carried if o.violated(qs[o.name])]
-        if bad:
-            return trace(n, here, f"obligation {bad[0]} violated")
-        codes = sorted(c for e in out_edges.get(n, []) for c in e[3])
-        if codes != list(range(N_ACTIONS**m)):
-            return trace(n, here, "inputs missing or repeated")
-        for _src, out, dst, inputs in out_edges.get(n, []):
-            act = decode_action(out, m)
-            nxt = tuple(ab.move(c, a) for c, a in zip(cells, act, strict=True))
-            step = (t, cells, decode_action(inputs[0], m), act)
-            if len(set(nxt)) != m or any(c in ab.obstacle_cells for c in nxt):
-                return trace(n, step, f"collision or obstacle after {act}: cells {nxt}")
-            for i, j in itertools.combinations(range(m), 2):
-                if nxt[i] == cells[j] and nxt[j] == cells[i]:
-                    return trace(n, step, f"agents {mm.group[i]} and {mm.group[j]} swap cells")
-            v_next = val(nxt)
-            after = {o.name: o.step(qs[o.name], v_next) for o in carried}
-            broken = [o for o in carried if o.violated(after[o.name])]
-            if broken:
-                o = broken[0]
-                return trace(n, step, f"obligation {o.name} ({o.where()}) violated after {act}")
-            nmem = tuple(after[x] for x in mm.monitors)
-            want = (t + 1, nxt, nmem) if t + 1 < sf.k else None
-            got = None if dst < 0 else (*mm.states[dst], mm.memory_of(dst))
-            if got != want:
-                return trace(n, step, f"edge leads to {got}, the gridworld to {want}")
-            if dst >= 0 and dst not in parent:
-                parent[dst] = (n, inputs[0], out)
-                todo.append(dst)
-    return None
-
-
-# ---------------------------------------------------------------- schemes
-
-
-def build_scheme(sf: ShieldFile, ab: GridworldAbstraction | None = None):
-    """The shielding scheme a file's ``scheme``, ``config`` and spec describe.
-
-    Raises:
-        FormatError: a config field of the wrong type.
-        ShieldError: the stored spec does not fit the map and agents.
-    """
-    from mbds_formal.shields.centralized import CentralizedShielding
-    from mbds_formal.shields.dynamic import DynamicShielding
-    from mbds_formal.shields.factored import FactoredShielding
-
-    ab = ab or GridworldAbstraction(sf.grid, sf.agents)
-    v = _V("<config>")
-    spec = sf.compiled(ab)
-    duration = sf.config.get("duration")
-    if duration is not None and (not isinstance(duration, int) or isinstance(duration, bool)):
-        raise v.fail("$.config.duration", "expected int")
-    common: dict[str, Any] = {"terminal": sf.terminal, "spec": spec, "duration": duration}
-    if sf.scheme == "central":
-        return CentralizedShielding(ab, sf.k, **common)
-    if sf.scheme == "factored":
-        rs = v.get(sf.config, "region_size", int, "$.config")
-        cap = v.get(sf.config, "capacity", int, "$.config")
-        return FactoredShielding(ab, sf.k, region_size=rs, capacity=cap, **common)
-    radius = v.get(sf.config, "radius", int, "$.config")
-    return DynamicShielding(ab, sf.k, radius=radius, **common)
-
-
-def synthesize(
-    grid: GridMap,
-    agents: int,
-    k: int,
-    scheme: str,
-    start: Sequence[tuple[int, int]],
-    *,
-    terminal: bool = False,
-    spec: Any = None,
-    spec_name: str = "builtin",
-    spec_text: str | None = None,
-    radius: int | None = None,
-    region_size: int = 3,
-    capacity: int = 2,
-    duration: int | None = None,
-    max_states: int = 20_000,
-) -> ShieldFile:
-    """Synthesize the shields of a scheme from ``start`` and enumerate their Mealy machines.
-
-    ``central``: one machine over all agents; ``factored``: one machine per non-empty
-    region's shield; ``dynamic``: one per initial group. Every scheme keeps the
-    gridworld's built-in predicate and carries the obligations of ``spec`` (a parsed
-    spec; ``spec_text`` is stored in the file so that ``mbds check`` can rebuild its
-    automata): a machine's states then include the automaton states of the obligations
-    with memory.
-
-    Raises:
-        ShieldError: a bad scheme or start, a spec that does not fit, or a machine above
-            ``max_states``.
-    """
-    from mbds_formal.shields.obligations import compile_spec
-
-    if scheme not in SCHEMES:
-        raise ShieldError(f"unknown scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
-    ab = GridworldAbstraction(grid, agents)
-    state = ab.abstract(start)
-    if not ab.is_safe(state):
-        raise ShieldError(f"start cells {list(start)} are not distinct free cells")
-    compiled = None if spec is None else compile_spec(spec, ab)
-    if compiled is not None and spec_text is None:
-        raise ShieldError("a spec needs its text (spec_text) to be stored in the shield file")
-    cells = tuple(int(s[0]) for s in state)
-    sf = ShieldFile(grid, agents, k, scheme, tuple(start), [], terminal, spec_name)
-    sf.spec_text = spec_text if compiled is not None else None
-    if scheme == "factored":
-        sf.config = {"region_size": region_size, "capacity": capacity}
-    elif scheme == "dynamic":
-        sf.config = {"radius": 2 * k if radius is None else radius}
-    if duration is not None:
-        sf.config["duration"] = duration
-    scheme_obj = build_scheme(sf, ab)
-    scheme_obj.reset(state)
-    if scheme == "central":
-        from mbds_formal.shields.local import GroupShieldFactory
-
-        # the central shield on the cells reachable in k steps: the same machine, much faster
-        group = tuple(range(agents))
-        factory = GroupShieldFactory(ab, k, terminal=terminal, cache=False, spec=compiled)
-        memory = dict(
-            zip((o.index for o in scheme_obj.game.monitors), scheme_obj.memory, strict=True)
-        )
-        entries = [(group, factory.build(group, state, memory))]
-    elif scheme == "factored":
-        entries = [(g, gs) for g, gs, _t in scheme_obj.shields.values()]  # type: ignore[union-attr]
-    else:
-        entries = [(g, gs) for g, (gs, _t) in scheme_obj.shields.items()]  # type: ignore[union-attr]
-    for g, gs in sorted(entries, key=lambda e: e[0]):
-        mine = tuple(cells[i] for i in g)
-        monitors = gs.shield.game.monitors
-        mem = gs.shield.memory
-
-        def allowed(t: int, cs: Cells, q: tuple[int, ...] = (), gs=gs) -> frozenset:
-            return gs.allowed(t, tuple((c,) for c in cs), q)
-
-        sf.machines.append(
-            enumerate_mealy(
-                allowed, ab, g, mine, k, monitors=monitors, memory=mem, max_states=max_states
-            )
-        )
-    return sf

@@ -53,8 +53,7 @@ Hot path: a query maps the state to a cofactor of a precomputed BDD (no
 string is ever parsed) the first time, and is a dictionary lookup afterwards;
 :meth:`KStepShield.precompute` fills the tables eagerly. Replacing an unsafe
 proposal searches the joint actions with 1, 2, .. changed agents
-(:func:`nearest_by_search`, same answer as :func:`nearest`) instead of scanning
-every safe joint action.
+(:func:`nearest`) instead of scanning every safe joint action.
 """
 
 from __future__ import annotations
@@ -62,9 +61,10 @@ from __future__ import annotations
 import dataclasses
 import itertools
 from collections.abc import Callable, Sequence
+from collections.abc import Set as AbstractSet
 from functools import cached_property
 
-from mbds_formal.automata.safety import substitute_guard
+from mbds_formal.automata.dfa import substitute_guard
 from mbds_formal.envs.abstraction import (
     FiniteAbstraction,
     Group,
@@ -95,7 +95,6 @@ __all__ = [
     "ShieldGame",
     "KStepShield",
     "nearest",
-    "nearest_by_search",
     "enumerate_actions",
     "project_actions",
     "small_manager",
@@ -115,7 +114,7 @@ PROPOSAL_SUFFIX = "_in"
 
 def nearest(
     proposal: JointAction,
-    allowed: Sequence[JointAction] | frozenset[JointAction],
+    allowed: Callable[[JointAction], bool] | AbstractSet[JointAction],
     ranks: Sequence[dict[int, int]],
 ) -> JointAction:
     """The allowed joint action that changes the fewest agents' actions.
@@ -125,67 +124,92 @@ def nearest(
     then the lexicographically smallest joint action, actions compared by their
     position in the agent's action list (``ranks[i][a]``). Deterministic.
 
-    Raises:
-        ShieldError: ``allowed`` is empty.
-    """
-    if proposal in allowed:
-        return proposal
-    best: tuple | None = None
-    choice: JointAction | None = None
-    for cand in allowed:
-        changed = 0
-        non_stay = 0
-        for i, (p, a) in enumerate(zip(proposal, cand, strict=True)):
-            if p != a:
-                changed += 1
-                if ranks[i][a] != 0:
-                    non_stay += 1
-        key = (changed, non_stay, tuple(ranks[i][a] for i, a in enumerate(cand)))
-        if best is None or key < best:
-            best, choice = key, cand
-    if choice is None:
-        raise ShieldError("no safe joint action")
-    return choice
-
-
-def nearest_by_search(
-    proposal: JointAction,
-    allowed: Callable[[JointAction], bool],
-    ranks: Sequence[dict[int, int]],
-) -> JointAction:
-    """:func:`nearest`, by testing candidates instead of scanning the allowed set.
-
-    Tries the proposal, then every way of changing 1, 2, .. agents, and keeps the
-    smallest key of :func:`nearest` among the first number of changes that hits
-    ``allowed`` (a membership test: a set's ``__contains__`` or a BDD test). The
-    same answer as ``nearest(proposal, {b : allowed(b)}, ranks)``; cheap when few
-    agents have to change, which is the common case.
+    ``allowed`` is a set of joint actions or a membership test (a BDD test, say). The
+    candidates with ``d`` changes are tried for ``d = 1, 2, ..`` in the order above
+    (each such level sorted once per proposal and ranks, and kept: proposals repeat),
+    so the first allowed candidate is the answer and a membership test is asked only of
+    candidates that would win. When ``allowed`` is a set smaller than the next level,
+    scanning the set is cheaper and gives the same answer (every allowed joint action
+    needs at least ``d`` changes by then).
 
     Raises:
         ShieldError: no joint action is allowed.
     """
-    if allowed(proposal):
+    proposal = tuple(proposal)
+    pool: AbstractSet[JointAction] | None = None
+    if callable(allowed):
+        contains = allowed
+    else:
+        pool = allowed
+        if not pool:
+            raise ShieldError("no safe joint action")
+        contains = pool.__contains__
+    if contains(proposal):
         return proposal
-    m = len(proposal)
-    for d in range(1, m + 1):
-        best: tuple | None = None
-        choice: JointAction | None = None
-        for who in itertools.combinations(range(m), d):
-            alts = [[a for a in ranks[i] if a != proposal[i]] for i in who]
-            for pick in itertools.product(*alts):
-                cand = list(proposal)
-                for i, a in zip(who, pick, strict=True):
-                    cand[i] = a
-                c = tuple(cand)
-                key = (
-                    sum(ranks[i][a] != 0 for i, a in zip(who, pick, strict=True)),
-                    tuple(ranks[i][a] for i, a in enumerate(c)),
-                )
-                if (best is None or key < best) and allowed(c):
-                    best, choice = key, c
-        if choice is not None:
-            return choice
+    key = tuple(tuple(r.items()) for r in ranks)
+    for d in range(1, len(proposal) + 1):
+        if pool is not None and _level_size(proposal, ranks, d) > len(pool):
+            return min(pool, key=lambda c: _nearness(proposal, c, ranks))
+        for cand in _level(proposal, key, d):
+            if contains(cand):
+                return cand
     raise ShieldError("no safe joint action")
+
+
+def _nearness(proposal: JointAction, cand: JointAction, ranks: Sequence[dict[int, int]]) -> tuple:
+    """The sort key of :func:`nearest`: (changed, changed to a non-first action, ranks)."""
+    changed = non_stay = 0
+    for i, (p, a) in enumerate(zip(proposal, cand, strict=True)):
+        if p != a:
+            changed += 1
+            if ranks[i][a] != 0:
+                non_stay += 1
+    return (changed, non_stay, tuple(ranks[i][a] for i, a in enumerate(cand)))
+
+
+def _level_size(proposal: JointAction, ranks: Sequence[dict[int, int]], d: int) -> int:
+    """How many joint actions change exactly ``d`` agents of ``proposal`` (the elementary
+    symmetric polynomial of the agents' numbers of alternatives)."""
+    e = [1] + [0] * d
+    for i, p in enumerate(proposal):
+        n = len(ranks[i]) - (p in ranks[i])
+        for j in range(d, 0, -1):
+            e[j] += e[j - 1] * n
+    return e[d]
+
+
+_LEVELS: dict[tuple, tuple[JointAction, ...]] = {}
+_MAX_LEVELS = 1 << 14
+"""Sorted levels kept (the memo is cleared when full); a level above :data:`_MAX_LEVEL`
+candidates is not kept."""
+_MAX_LEVEL = 1 << 12
+
+
+def _level(
+    proposal: JointAction, rank_items: tuple[tuple[tuple[int, int], ...], ...], d: int
+) -> tuple[JointAction, ...]:
+    """The joint actions that change exactly ``d`` agents of ``proposal``, best first."""
+    memo_key = (proposal, rank_items, d)
+    hit = _LEVELS.get(memo_key)
+    if hit is not None:
+        return hit
+    ranks = [dict(r) for r in rank_items]
+    scored = []
+    for who in itertools.combinations(range(len(proposal)), d):
+        alts = [[a for a in ranks[i] if a != proposal[i]] for i in who]
+        for pick in itertools.product(*alts):
+            cand = list(proposal)
+            for i, a in zip(who, pick, strict=True):
+                cand[i] = a
+            c = tuple(cand)
+            scored.append((_nearness(proposal, c, ranks), c))
+    scored.sort()
+    level = tuple(c for _key, c in scored)
+    if len(level) <= _MAX_LEVEL:
+        if len(_LEVELS) >= _MAX_LEVELS:
+            _LEVELS.clear()
+        _LEVELS[memo_key] = level
+    return level
 
 
 def check_duration(k: int, duration: int | None) -> int:
@@ -590,7 +614,7 @@ class KStepShield:
                 f"no safe joint action for group {self.group} at state {state}{mem} "
                 f"(step {t} of a {self.k}-step shield; the state is {where})"
             )
-        out = nearest_by_search(proposal, ok.__contains__, self.game.ranks)
+        out = nearest(proposal, ok, self.game.ranks)
         return out, tuple(p != a for p, a in zip(proposal, out, strict=True))
 
     def safe_actions(self, t: int, state: State, memory: Memory = ()) -> tuple[frozenset[int], ...]:

@@ -33,7 +33,7 @@ from mbds_formal.shields.kstep import (
     KStepShield,
     ShieldGame,
     enumerate_actions,
-    nearest_by_search,
+    nearest,
     project_actions,
 )
 from mbds_formal.shields.obligations import CompiledSpec, Memory, Obligation
@@ -174,8 +174,7 @@ class GroupShield:
     ) -> JointAction:
         """``λ``: the proposal if safe, else the nearest safe joint action.
 
-        Same answer as :func:`~mbds_formal.shields.kstep.nearest` over :meth:`allowed`,
-        found by :func:`~mbds_formal.shields.kstep.nearest_by_search` (candidates with
+        :func:`~mbds_formal.shields.kstep.nearest` over :meth:`allowed` (candidates with
         fewest changes first). Groups of up to :data:`ENUMERATE_UP_TO` agents test the
         candidates against their enumerated safe joint actions (cached per state), larger
         groups against the shield's BDD. Decisions are memoised per (time, state, automaton
@@ -196,7 +195,7 @@ class GroupShield:
             ok = self.allowed(t, state, memory)
             if not ok:
                 raise ShieldError(self._no_action(t, memory))
-            out = nearest_by_search(proposal, ok.__contains__, game.ranks)
+            out = nearest(proposal, ok, game.ranks)
         else:
             bdd = tab.ctx.bdd
             u = tab.cofactor(t, q)
@@ -210,7 +209,7 @@ class GroupShield:
                     a.update(table[act])
                 return bdd.let(a, u) == bdd.true
 
-            out = nearest_by_search(proposal, safe, game.ranks)
+            out = nearest(proposal, safe, game.ranks)
         if len(tab.decisions) >= _MAX_DECISIONS:
             tab.decisions.clear()
         tab.decisions[key] = out

@@ -33,7 +33,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
-from mbds_formal.automata.safety import SafetyAutomaton, StateId
+from mbds_formal.automata.dfa import SafetyAutomaton, StateId
 from mbds_formal.automata.translate import translate
 from mbds_formal.envs.abstraction import AgentId, FiniteAbstraction, Group, State, all_agents
 from mbds_formal.errors import MbdsError, ShieldError
@@ -197,11 +197,8 @@ class Obligation:
         hit = self._memo.get(key)
         if hit is None:
             aut = self.automaton
-            letter = {
-                aut.var_of[a]: eval_formula(a, valuation)  # type: ignore[arg-type]
-                for a in aut.atoms
-            }
-            hit = aut._step(q, letter)
+            letter = [bool(eval_formula(a, valuation)) for a in aut.atoms]  # type: ignore[arg-type]
+            hit = aut.step(q, letter)
             if len(self._memo) > 1 << 16:
                 self._memo.clear()
             self._memo[key] = hit

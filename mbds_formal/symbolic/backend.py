@@ -8,10 +8,11 @@ backends satisfy (the subset of ``dd._abc.BDD`` that mbds-formal uses);
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Mapping
-from typing import Any, Literal, Protocol, TypeAlias
+import functools
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from typing import Any, Literal, Protocol, TypeAlias, TypeVar
 
-from mbds_formal.errors import BackendError
+from mbds_formal.errors import BackendError, MbdsError
 
 __all__ = [
     "BDDManager",
@@ -21,12 +22,55 @@ __all__ = [
     "available_backends",
     "backend_name",
     "and_exists",
+    "conjoin",
+    "drops_frames_on_error",
     "node_count",
     "peak_nodes",
 ]
 
-BDDNode: TypeAlias = Any
-"""A BDD node of the manager's backend (``dd.cudd.Function`` or ``dd.autoref.Function``)."""
+
+class BDDNode(Protocol):
+    """A BDD node of the manager's backend (``dd.cudd.Function`` or ``dd.autoref.Function``).
+
+    The part of ``dd``'s ``Function`` that mbds-formal uses: the Boolean operators,
+    hashing and equality (canonical nodes: equal functions are equal nodes), and the
+    structure accessors the explicit views walk (``var``, ``low``, ``high``,
+    ``negated``). Written out so that mypy checks the BDD layer.
+    """
+
+    # ``var``, ``low`` and ``high`` are ``None`` on the constants; every caller tests
+    # for a constant (``u == bdd.true`` / ``bdd.false``) before it reads them, so they
+    # are typed for the non-constant nodes that code sees.
+    @property
+    def var(self) -> str: ...
+    @property
+    def level(self) -> int: ...
+    @property
+    def low(self) -> BDDNode: ...
+    @property
+    def high(self) -> BDDNode: ...
+    @property
+    def bdd(self) -> BDDManager: ...
+    @property
+    def negated(self) -> bool: ...
+    @property
+    def dag_size(self) -> int: ...
+    @property
+    def support(self) -> set[str]: ...
+
+    def __and__(self, other: BDDNode) -> BDDNode: ...
+    def __or__(self, other: BDDNode) -> BDDNode: ...
+    def __xor__(self, other: BDDNode) -> BDDNode: ...
+    def __invert__(self) -> BDDNode: ...
+    def __eq__(self, other: object) -> bool: ...
+    def __ne__(self, other: object) -> bool: ...
+    def __hash__(self) -> int: ...
+    def __int__(self) -> int: ...
+    def __len__(self) -> int: ...
+    def implies(self, other: BDDNode) -> BDDNode: ...
+    def equiv(self, other: BDDNode) -> BDDNode: ...
+    def count(self, nvars: int | None = None) -> int: ...
+
 
 BackendName: TypeAlias = Literal["cudd", "autoref"]
 
@@ -160,6 +204,41 @@ def and_exists(bdd: BDDManager, u: BDDNode, v: BDDNode, qvars: Iterable[str]) ->
 
         return mod.and_exists(u, v, qvars)
     return bdd.exist(qvars, u & v)
+
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def drops_frames_on_error(fn: _F) -> _F:
+    """Decorate a function that builds BDDs so that its errors do not keep them alive.
+
+    An exception's traceback holds the frames it passed through, and with them every
+    BDD node those frames held. When such an exception is kept (a test's
+    ``pytest.raises``, a CLI that prints it), the nodes can outlive their manager,
+    and ``dd.cudd`` complains when a manager dies before its nodes. This is the one
+    place that handles it: a :class:`~mbds_formal.errors.MbdsError` escaping ``fn`` is
+    raised again *outside* the frames of ``fn``, with their traceback dropped (the
+    error's message, position and hint are all it needs).
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except MbdsError as e:
+            err = e.with_traceback(None)
+            err.__context__ = None
+        raise err
+
+    return wrapper  # type: ignore[return-value]
+
+
+def conjoin(bdd: BDDManager, us: Iterable[BDDNode]) -> BDDNode:
+    """The conjunction of ``us`` (``bdd.true`` for none): the one BDD conjunction helper."""
+    u = bdd.true
+    for v in us:
+        u &= v
+    return u
 
 
 def node_count(bdd: BDDManager) -> int:

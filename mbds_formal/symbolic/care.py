@@ -104,4 +104,3 @@ def _components(constrained: Sequence[tuple[Atom, str]]) -> list[list[tuple[Atom
     for a, n in constrained:
         groups.setdefault(find(min(_vars_of(a))), []).append((a, n))
     return list(groups.values())
-

@@ -366,8 +366,10 @@ class SymbolicContext:
             return [(f.arg, primed)]
         if isinstance(f, BinOp):
             return [(f.lhs, primed), (f.rhs, primed)]
-        if isinstance(f, UnOp) and f.op == "X" or (
-            isinstance(f, Bounded) and f.op == "X" and f.lo == f.hi == 1
+        if (
+            isinstance(f, UnOp)
+            and f.op == "X"
+            or (isinstance(f, Bounded) and f.op == "X" and f.lo == f.hi == 1)
         ):
             if primed:
                 raise GameError("nested X: only one step of look-ahead is allowed", **_where(f))

@@ -242,17 +242,46 @@ def test_dot_output() -> None:
 
 
 def test_spot_backend() -> None:
-    from mbds_formal.automata.spot_backend import spot_available
+    from mbds_formal.automata.spot_backend import import_spot
     from mbds_formal.errors import BackendError
 
     f = UnOp("G", BinOp("->", a, Bounded("F", 0, 2, b)))
-    if not spot_available():
-        with pytest.raises(BackendError, match="Spot"):
+    try:
+        import_spot()
+    except BackendError:
+        # Spot's absence is reported when Spot is asked for, typed, saying what to do
+        with pytest.raises(BackendError, match=r"Spot is not installed: `import spot` failed"):
             translate(f, backend="spot")
-        pytest.skip("Spot's Python bindings are not installed: the equivalence test needs them")
+        pytest.skip("Spot's Python bindings (import spot) are not installed")
     for g in (f, UnOp("G", a), BinOp("W", a, b), Const(True), Const(False)):
         ours, spots = translate(g), translate(g, backend="spot")
         assert equivalent(ours, spots) and ours.num_states == spots.num_states, g
+
+
+def test_missing_spot_is_reported_only_when_asked_for(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With ``import spot`` failing, the builtin translator and the readers work, and asking
+    for Spot gives one typed error naming what is missing and the two ways out."""
+    import builtins
+
+    from mbds_formal.errors import BackendError
+
+    real_import = builtins.__import__
+
+    def no_spot(name: str, *args: object, **kw: object) -> object:
+        if name == "spot" or name.startswith("spot."):
+            raise ImportError("No module named 'spot'")
+        return real_import(name, *args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(builtins, "__import__", no_spot)
+    f = UnOp("G", BinOp("->", a, UnOp("X", b)))
+    aut = translate(f)
+    assert read_hoa(to_hoa(aut)).num_states == aut.num_states
+    with pytest.raises(BackendError) as e:
+        translate(f, backend="spot")
+    msg = str(e.value)
+    assert "Spot is not installed" in msg and "`import spot` failed" in msg
+    assert "backend='builtin'" in msg and "spot.lre.epita.fr" in msg
+    assert "\n" not in msg
 
 
 def test_unknown_backend() -> None:
@@ -276,3 +305,27 @@ def test_deeply_nested_labels_and_guards_read_without_recursion():
     doc = json.loads(to_json(translate(parse_formula("G a"))))
     doc["edges"] = [[s, "(" * 3000 + g + ")" * 3000, d] for s, g, d in doc["edges"]]
     assert from_json(json.dumps(doc)).num_states == 2
+
+
+@pytest.mark.parametrize(
+    "guard", ["0 | 1 & 2", "!(0 & (1 | !2))", "!!0 & (t | f) & !(!(1))", "((0)) | 2 & !1 | f"]
+)
+def test_hoa_and_json_read_one_label_syntax(guard: str) -> None:
+    """HOA labels and JSON guards go through one parser (``automata.labels``): the same
+    guard text gives the same automaton either way, ``&`` binding tighter than ``|``."""
+    hoa = (
+        'HOA: v1\nStates: 1\nStart: 0\nAP: 3 "a" "b" "c"\nacc-name: all\nAcceptance: 0 t\n'
+        f"--BODY--\nState: 0\n[{guard}] 0\n--END--\n"
+    )
+    doc = {
+        "format": "mbds-safety-automaton", "version": 1, "name": None,
+        "atoms": [{"ap": "a"}, {"ap": "b"}, {"ap": "c"}],
+        "states": 2, "initial": 0, "sink": 1,
+        "edges": [[0, guard, 0], [0, f"!({guard})", 1], [1, "t", 1]],
+    }  # fmt: skip
+    from_hoa, from_js = read_hoa(hoa), from_json(json.dumps(doc))
+    assert equivalent(from_hoa, from_js)
+    ev = {"0 | 1 & 2": lambda x, y, z: x or (y and z)}.get(guard)
+    if ev is not None:  # precedence, against Python's reading of the same expression
+        for letter in from_js.letters():
+            assert (from_js.step(0, letter) == 0) == ev(*letter)

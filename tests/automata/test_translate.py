@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mbds_formal.automata import translate
-from mbds_formal.errors import NotSafetyError
+from mbds_formal.errors import AutomatonError, NotSafetyError
 from mbds_formal.ltl.ast import AP, BinOp, Bounded, Cmp, Const, Formula, Int, Not, UnOp, Var
 from tests.strategies import formulas, safety_formulas
 
@@ -167,8 +167,38 @@ def test_step_rejects_and_valuation_keys() -> None:
     assert not aut.rejects([{a: True}, {"a": False, "b": True}])
     assert aut.rejects([{a: True, b: False}, {"a": False, "b": False}])
     assert aut.rejects([(True, False), (False, False)])
-    with pytest.raises(ValueError):
+    with pytest.raises(AutomatonError, match="no value to the atom a"):
         aut.step(aut.initial, {})
+
+
+def test_step_on_a_bad_letter_is_a_typed_error() -> None:
+    """A key that names no atom, a positional letter of the wrong length, a missing value,
+    and a letter outside the care set: each one AutomatonError, one line, saying what."""
+    from mbds_formal.symbolic.backend import new_manager
+
+    aut = translate(G(imp(a, X(b))))
+    with pytest.raises(AutomatonError, match=r"gives a value to 'c', which is not an atom") as e:
+        aut.step(aut.initial, {"a": True, "b": True, "c": True})
+    assert "its atoms: a, b" in str(e.value) and "\n" not in str(e.value)
+    with pytest.raises(AutomatonError, match="not an atom"):
+        aut.step(aut.initial, {AP("c"): True, "a": False, "b": False})
+    with pytest.raises(AutomatonError, match="has 2 values, one per atom .*got 3"):
+        aut.step(aut.initial, (True, False, True))
+    with pytest.raises(AutomatonError, match="no value to the atom b"):
+        list(aut.run([{"a": True}, {"a": True}]))  # the second letter: b is tested
+    assert isinstance(AutomatonError("x"), ValueError)  # what these were before
+    # a care set: x = 0 and x = 1 exclude each other
+    x0, x1 = Cmp("=", Var("x"), Int(0)), Cmp("=", Var("x"), Int(1))
+    mgr = new_manager()
+    mgr.declare("p0", "p1")
+    care = ~(mgr.var("p0") & mgr.var("p1"))
+    two = translate(G(BinOp("|", x0, x1)), manager=mgr, care=care)
+    assert two.step(two.initial, (True, False)) == two.initial
+    with pytest.raises(AutomatonError, match="outside the care set"):
+        two.step(two.initial, (True, True))
+    mgr.declare("q")
+    with pytest.raises(AutomatonError, match="not atoms of the formula"):
+        translate(G(x0), manager=mgr, care=mgr.var("q"))
 
 
 def test_care_set_restricts_guards() -> None:

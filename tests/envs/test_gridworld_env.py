@@ -225,7 +225,7 @@ def joint_moves(draw):
     return starts, goals, actions
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(joint_moves())
 def test_without_collision_the_env_follows_the_abstraction(case):
     starts, goals, actions = case

@@ -1,21 +1,10 @@
-"""Fixtures of the game tests: every suite runs against each BDD backend that imports."""
+"""Where the game tests find the GR(1) corpus (the ``backend`` fixture is the suite-wide
+one in ``tests/conftest.py``)."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
-
-import pytest
-
-from mbds_formal.symbolic.backend import available_backends
-
-BACKENDS = available_backends()
-
-
-@pytest.fixture(params=BACKENDS)
-def backend(request):
-    return request.param
-
 
 CORPUS_DIR = Path(__file__).resolve().parents[2] / "solvers" / "corpus"
 """The GR(1) corpus kept in the repository (``solvers/corpus``, provenance in its README)."""

@@ -26,9 +26,10 @@ from mbds_formal.games.explicit import ExplicitGame, explicit_game, explicit_gr1
 from mbds_formal.games.gr1 import solve_gr1
 from mbds_formal.games.slugs import parse_slugsin
 from mbds_formal.ltl.ast import AP, Arith, BinOp, BoolDomain, Cmp, Const, Int, IntRange, Not, Var
+from tests.conftest import BACKENDS
 from tests.games.gamegen import VARS_FULL, VARS_SMALL, _atoms, _formulas, game_specs
 
-from .conftest import BACKENDS, corpus_dir
+from .conftest import corpus_dir
 
 SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
 

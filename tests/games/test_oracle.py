@@ -25,9 +25,8 @@ from mbds_formal.games.gr1 import solve_gr1
 from mbds_formal.games.safety import attractor, bounded_safety, safety_winning
 from mbds_formal.games.strategy import check_strategy, enumerate_strategy, extract_strategy
 from mbds_formal.ltl.ast import AP, BoolDomain, Cmp, Const, Int, IntRange, Not, Var
+from tests.conftest import BACKENDS
 from tests.games.gamegen import game_specs
-
-from .conftest import BACKENDS
 
 # 400 random games per property (about 1600 in this file): the oracle suite CI runs
 SETTINGS = settings(max_examples=400, deadline=None, suppress_health_check=list(HealthCheck))

@@ -11,9 +11,10 @@ from mbds_formal.games.arena import build_game
 from mbds_formal.games.gr1 import solve_gr1
 from mbds_formal.games.slugs import parse_slugsin, read_slugsin, write_slugsin
 from mbds_formal.games.strategy import check_strategy, extract_strategy
+from tests.conftest import BACKENDS
 from tests.games.gamegen import game_specs
 
-from .conftest import BACKENDS, corpus_dir, shared_gr1_dir
+from .conftest import corpus_dir, shared_gr1_dir
 
 CORPUS = sorted(corpus_dir().glob("*.slugsin"))
 SMALL = ["jcss12_2", "genbuf_5", "synt15_5"]
@@ -112,7 +113,7 @@ def test_read_error_has_path(tmp_path):
     assert e.value.file == str(p)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
 @given(game_specs(moore=False), st.sampled_from(BACKENDS))
 def test_write_read_roundtrip(spec, backend):
     """Writing a game and reading it back gives the same winning region and verdict."""

@@ -76,3 +76,24 @@ def test_atom_label_and_quote_cmp() -> None:
     assert parse_formula(to_string(f, quote_cmp=True)) == UnOp(
         "G", BinOp("|", AP("x + 1 <= y"), AP("a"))
     )
+
+
+def test_printing_a_non_formula_is_a_typed_error() -> None:
+    """The printer refuses what is not a formula, a term or an atom with NotAFormulaError
+    (a SpecError, and still a TypeError), naming what it got and how to build one."""
+    import pytest
+
+    from mbds_formal.errors import NotAFormulaError, SpecError
+    from mbds_formal.ltl.ast import AP, Not, Var
+    from mbds_formal.ltl.printer import atom_label, term_to_string, to_string
+
+    with pytest.raises(NotAFormulaError, match=r"cannot print 3 \(a int\) as a formula") as e:
+        to_string(3)  # type: ignore[arg-type]
+    assert isinstance(e.value, SpecError) and isinstance(e.value, TypeError)
+    assert "parse_formula" in str(e.value) and "\n" not in str(e.value)
+    with pytest.raises(NotAFormulaError, match="as a formula"):
+        to_string(Not("a"))  # type: ignore[arg-type]
+    with pytest.raises(NotAFormulaError, match="as a term"):
+        term_to_string(AP("a"))  # type: ignore[arg-type]
+    with pytest.raises(NotAFormulaError, match="as an? atom"):
+        atom_label(Var("x"))  # type: ignore[arg-type]

@@ -10,12 +10,14 @@ import pytest
 
 from mbds_formal.envs.gridmap import GridMap, load_map, parse_map
 from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbstraction
+from mbds_formal.errors import ExperimentError
 from mbds_formal.marl.cq import CQConfig, CQLearner
 from mbds_formal.marl.learners import (
     IndependentQ,
     Learner,
     QConfig,
     SoloLearner,
+    Transition,
     greedy_rollout,
     student_t_sf,
     train_solo,
@@ -65,9 +67,9 @@ def test_student_t_tail_against_numerical_integration(df, t):
 
 
 def test_student_t_tail_rejects_bad_df():
-    with pytest.raises(ValueError):
+    with pytest.raises(ExperimentError):
         student_t_sf(1.0, 0.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ExperimentError):
         student_t_sf(1.0, math.nan)
 
 
@@ -106,7 +108,7 @@ def test_welch_zero_variance_cases():
     assert res.df == pytest.approx(19.0)
     assert res.t == pytest.approx((m + 1) / (sd / math.sqrt(20)))
     assert res.p == pytest.approx(student_t_sf(res.t, 19.0))
-    with pytest.raises(ValueError):
+    with pytest.raises(ExperimentError):
         welch_t_test([], [1.0])
 
 
@@ -169,22 +171,28 @@ def test_train_solo_rewards_and_truncation():
     assert train_solo(rec, 0, ab.move, [0, 1], 6, 5, 2, np.random.default_rng(0)) == [2] * 5
     assert not any(s[5] for s in rec.seen)  # truncated, never done
     assert {s[1] for s in rec.seen if s[1] in (0, 1)}  # starts drawn from the sequence
-    with pytest.raises(ValueError):
+    with pytest.raises(ExperimentError, match="no start cells"):
         train_solo(rec, 0, ab.move, [], 6, 1, 2, np.random.default_rng(0))
+    with pytest.raises(ExperimentError, match="max_steps >= 1"):
+        train_solo(rec, 0, ab.move, 0, 6, 1, 0, np.random.default_rng(0))
 
 
 def test_iql_penalty_extra_update():
     learner = IndependentQ(2, 7, QConfig(alpha=0.5), rng=np.random.default_rng(0))
     learner.q[1, 4] = [0.0, 0.0, 0.0, 0.0, 2.0]
-    learner.observe(1, (0, 3), STAY, -1.0, (0, 4), False, proposed=RIGHT, penalty=-10.0)
+    learner.observe(1, Transition((0, 3), STAY, -1.0, (0, 4), False, proposed=RIGHT, penalty=-10.0))
     g = learner.config.gamma
     assert learner.q[1, 3, STAY] == pytest.approx(0.5 * (-1.0 + g * 2.0))
     assert learner.q[1, 3, RIGHT] == pytest.approx(0.5 * (-10.0 + g * 2.0))
     for _ in range(60):  # with a worthless next state, Q(s, proposed) tends to the penalty
-        learner.observe(1, (0, 5), STAY, -1.0, (0, 6), False, proposed=UP, penalty=-10.0)
+        learner.observe(
+            1, Transition((0, 5), STAY, -1.0, (0, 6), False, proposed=UP, penalty=-10.0)
+        )
     assert learner.q[1, 5, UP] == pytest.approx(-10.0, abs=1e-6)
     before = learner.q.copy()
-    learner.observe(0, (2, 0), RIGHT, -1.0, (3, 0), False, proposed=RIGHT, penalty=-10.0)
+    learner.observe(
+        0, Transition((2, 0), RIGHT, -1.0, (3, 0), False, proposed=RIGHT, penalty=-10.0)
+    )
     changed = np.argwhere(learner.q != before)
     assert changed.tolist() == [[0, 2, RIGHT]]  # proposed == executed: no extra update
 
@@ -203,17 +211,36 @@ def test_iql_determinism():
     assert not np.array_equal(run(7), run(8))
 
 
-def test_configs_validate():
-    with pytest.raises(ValueError):
-        QConfig(alpha=0.0)
-    with pytest.raises(ValueError):
-        QConfig(epsilon=0.01, epsilon_min=0.1)
-    with pytest.raises(ValueError):
-        CQConfig(window=1)
-    with pytest.raises(ValueError):
-        CQConfig(significance=1.0)
-    with pytest.raises(ValueError):
-        CQConfig(joint_epsilon_decay=0.0)
+@pytest.mark.parametrize(
+    "make, needle",
+    [
+        (lambda: QConfig(alpha=0.0), "alpha must be in (0, 1], not 0.0"),
+        (lambda: QConfig(gamma=1.5), "gamma must be in [0, 1], not 1.5"),
+        (lambda: QConfig(epsilon=0.01, epsilon_min=0.1), "epsilon_min <= epsilon"),
+        (lambda: QConfig(epsilon_decay=0.0), "epsilon_decay must be in (0, 1]"),
+        (lambda: CQConfig(alpha=2.0), "alpha must be in (0, 1], not 2.0"),
+        (lambda: CQConfig(window=1), "at least 2 samples, not 1"),
+        (lambda: CQConfig(significance=1.0), "significance must be in (0, 1), not 1.0"),
+        (lambda: CQConfig(margin=-1.0), "margin must be >= 0"),
+        (lambda: CQConfig(joint_epsilon_decay=0.0), "joint_epsilon_decay must be in (0, 1]"),
+        (lambda: CQConfig(joint_epsilon=0.5, joint_epsilon_min=0.6), "joint_epsilon_min"),
+        (lambda: IndependentQ(0, 7, rng=np.random.default_rng(0)), "0 agents"),
+        (lambda: CQLearner(2, 0, rng=np.random.default_rng(0)), "0 cells"),
+    ],
+)
+def test_configs_raise_typed_errors(make, needle):
+    with pytest.raises(ExperimentError) as info:
+        make()
+    assert needle in str(info.value)
+    assert not isinstance(info.value, ValueError)  # a typed error, not a ValueError
+
+
+def test_learners_use_the_envs_action_count():
+    from mbds_formal.envs import gridworld_v0
+
+    learner = CQLearner(1, 3, rng=np.random.default_rng(0))
+    assert learner.q.shape == (1, 3, gridworld_v0.N_ACTIONS)
+    assert IndependentQ(1, 3, rng=np.random.default_rng(0)).n_actions == gridworld_v0.N_ACTIONS
 
 
 # ---------------------------------------------------------------- CQ-learning
@@ -255,7 +282,7 @@ def _walk(learner: CQLearner, spoiled: float, other: int = 5, collide_at: int = 
         a = RIGHT  # the solo-optimal action, whatever the current Q-values say
         nxt = cell + 1
         r = 100.0 if nxt == 6 else (spoiled if cell == collide_at else -1.0)
-        learner.observe(0, joint, a, r, (nxt, other), nxt == 6)
+        learner.observe(0, Transition(joint, a, r, (nxt, other), nxt == 6))
         cell = nxt
     learner.end_episode()
 
@@ -286,7 +313,7 @@ def test_cq_marks_spoiled_state_and_uses_joint_values_there():
     assert learner.act(0, (2, 5), explore=False) == RIGHT  # unmarked state
     # the update in marked (2 -> 3) bootstraps from the next joint entry
     q2 = learner.q[0, 2, RIGHT]
-    learner.observe(0, (2, 5), RIGHT, -1.0, (3, 5), False)
+    learner.observe(0, Transition((2, 5), RIGHT, -1.0, (3, 5), False))
     a, g = learner.config.alpha, learner.config.gamma
     assert learner.q[0, 2, RIGHT] == pytest.approx(q2 + a * (-1.0 + g * 1e3 - q2))
 
@@ -345,14 +372,16 @@ def test_cq_penalty_extra_update_local_and_joint():
     learner.begin_joint_phase()
     g = learner.config.gamma
     q_up, v3 = learner.q[0, 3, UP], learner.q[0, 3].max()  # next state = this state
-    learner.observe(0, (3, 5), STAY, -1.0, (3, 5), False, proposed=UP, penalty=-10.0)
+    learner.observe(0, Transition((3, 5), STAY, -1.0, (3, 5), False, proposed=UP, penalty=-10.0))
     assert learner.q[0, 3, UP] == pytest.approx(q_up + 0.5 * (-10.0 + g * v3 - q_up))
     for _ in range(60):  # terminal next state: the proposed action's value tends to the penalty
-        learner.observe(0, (5, 1), RIGHT, 100.0, (6, 1), True, proposed=LEFT, penalty=-10.0)
+        learner.observe(
+            0, Transition((5, 1), RIGHT, 100.0, (6, 1), True, proposed=LEFT, penalty=-10.0)
+        )
     assert learner.q[0, 5, LEFT] == pytest.approx(-10.0, abs=1e-6)
     # in a marked state the joint entry gets the extra update
     learner.marked[0].add(2)
-    learner.observe(0, (2, 5), RIGHT, -1.0, (3, 5), True, proposed=UP, penalty=-10.0)
+    learner.observe(0, Transition((2, 5), RIGHT, -1.0, (3, 5), True, proposed=UP, penalty=-10.0))
     row = learner.q_joint[0][(2, 5)]
     assert row[UP] == pytest.approx(learner.q[0, 2, UP] + 0.5 * (-10.0 - learner.q[0, 2, UP]))
 
@@ -361,7 +390,7 @@ def test_cq_intervention_marks_the_state_and_updates_the_joint_entry():
     learner = _corridor_cq(CQConfig(alpha=0.5))
     learner.begin_joint_phase()
     local = learner.q[0, 3].copy()
-    learner.observe(0, (3, 5), STAY, -1.0, (3, 5), False, proposed=UP, penalty=-10.0)
+    learner.observe(0, Transition((3, 5), STAY, -1.0, (3, 5), False, proposed=UP, penalty=-10.0))
     assert 3 in learner.marked[0] and learner.mark_log[-1][:3] == (0, 3, UP)
     assert np.array_equal(learner.q[0, 3], local)  # the local row is untouched
     row = learner.q_joint[0][(3, 5)]
@@ -398,7 +427,9 @@ def _mini_joint_env_run(seed: int, episodes: int = 150) -> CQLearner:
                 if joint[i] == goals[i]:
                     continue
                 r = 100.0 if nxt[i] == goals[i] else -1.0
-                learner.observe(i, joint, acts[i], r - 10.0 * collide, nxt, nxt[i] == goals[i])
+                learner.observe(
+                    i, Transition(joint, acts[i], r - 10.0 * collide, nxt, nxt[i] == goals[i])
+                )
             joint = nxt
             if joint == goals:
                 break

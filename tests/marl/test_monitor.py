@@ -17,8 +17,9 @@ from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbs
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.spec import load_spec, parse_spec
 from mbds_formal.marl.closed_loop import closed_loop, hot_cells, make_proposer
-from mbds_formal.marl.experiment import RunConfig, read_results, run_one, write_results
+from mbds_formal.marl.experiment import RunConfig, run_one
 from mbds_formal.marl.monitor import RuntimeMonitor
+from mbds_formal.marl.results import read_results, write_results
 from mbds_formal.marl.wrapper import MonitoredParallelEnv, ShieldedParallelEnv
 from mbds_formal.shields import CentralizedShielding, DynamicShielding
 from mbds_formal.shields.obligations import compile_spec

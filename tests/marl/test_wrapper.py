@@ -11,12 +11,15 @@ from mbds_formal.envs.gridmap import load_map, parse_map
 from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP
 from mbds_formal.errors import ShieldError
 from mbds_formal.marl import ShieldableEnv, ShieldedParallelEnv
-from mbds_formal.shields import DynamicShielding, FactoredShielding
+from mbds_formal.shields import Capabilities, DynamicShielding, supports
+from mbds_formal.shields import schemes as registry
 
 ISR = load_map("ISR")
 ROOM = parse_map("name room\ngrid\n....\n.#..\n....\n")
-SCHEMES = {"dynamic": DynamicShielding, "factored": FactoredShielding}
-HAS_SAFE_ACTIONS = all(hasattr(s, "safe_actions") for s in SCHEMES.values())
+SCHEMES = registry.names()
+GROUP_SCHEMES = ("dynamic", "factored")
+"""The schemes the substitute-mode tests run (the central shield over ISR's four agents
+takes seconds per test and is exercised by the mask tests, which run every scheme)."""
 
 
 class FakeShielding:
@@ -24,6 +27,8 @@ class FakeShielding:
 
     ``move_frozen``: a frozen agent (proposing stay) is sent ``move_frozen`` instead.
     """
+
+    capabilities = Capabilities(safe_actions=True)
 
     def __init__(self, env, move_frozen: int | None = None) -> None:
         self.env = env
@@ -71,10 +76,21 @@ def rollout(env, seed: int, steps: int) -> int:
 # ---------------------------------------------------------------- API
 
 
-@pytest.mark.parametrize("scheme", sorted(SCHEMES))
+def _scheme(name, env):
+    return registry.make(name, env.abstraction, 2)
+
+
+def test_every_scheme_declares_safe_actions():
+    """Mask mode needs ``safe_actions``: every registered scheme declares it (and has it)."""
+    env = room_env([(0, 0), (2, 3)], [(0, 1), (0, 3)])
+    for name in SCHEMES:
+        assert supports(_scheme(name, env), "safe_actions"), name
+
+
+@pytest.mark.parametrize("scheme", GROUP_SCHEMES)
 def test_api_substitute(scheme):
     env = gridworld_v0.parallel_env(map="ISR")
-    shielded = ShieldedParallelEnv(env, SCHEMES[scheme](env.abstraction, k=2))
+    shielded = ShieldedParallelEnv(env, _scheme(scheme, env))
     parallel_api_test(shielded, num_cycles=60)
     assert shielded.unwrapped is env
 
@@ -84,11 +100,10 @@ def test_api_mask_with_fake_shielding():
     parallel_api_test(ShieldedParallelEnv(env, FakeShielding(env), mode="mask"), num_cycles=60)
 
 
-@pytest.mark.skipif(not HAS_SAFE_ACTIONS, reason="the shields have no safe_actions yet")
-@pytest.mark.parametrize("scheme", sorted(SCHEMES))
+@pytest.mark.parametrize("scheme", SCHEMES)
 def test_api_mask(scheme):
     env = gridworld_v0.parallel_env(map="ISR")
-    shielded = ShieldedParallelEnv(env, SCHEMES[scheme](env.abstraction, k=2), mode="mask")
+    shielded = ShieldedParallelEnv(env, _scheme(scheme, env), mode="mask")
     parallel_api_test(shielded, num_cycles=60)
 
 
@@ -111,13 +126,13 @@ def test_delegation():
 # ---------------------------------------------------------------- safety
 
 
-@pytest.mark.parametrize("scheme", sorted(SCHEMES))
+@pytest.mark.parametrize("scheme", GROUP_SCHEMES)
 def test_shielded_rollout_has_no_collision(scheme):
     seed, steps = 0, 300  # three episodes of 100 steps
     plain = gridworld_v0.parallel_env(map="ISR", max_steps=100)
     assert rollout(plain, seed, steps) > 0
     env = gridworld_v0.parallel_env(map="ISR", max_steps=100)
-    shielded = ShieldedParallelEnv(env, SCHEMES[scheme](env.abstraction, k=2))
+    shielded = ShieldedParallelEnv(env, _scheme(scheme, env))
     assert rollout(shielded, seed, steps) == 0
     assert shielded.total_interventions > 0
 
@@ -204,11 +219,10 @@ def test_mask_mode_with_fake_shielding():
     assert all("action_mask" not in i for i in infos.values())
 
 
-@pytest.mark.skipif(not HAS_SAFE_ACTIONS, reason="the shields have no safe_actions yet")
-@pytest.mark.parametrize("scheme", sorted(SCHEMES))
+@pytest.mark.parametrize("scheme", SCHEMES)
 def test_mask_mode_masks_allow_the_executed_actions(scheme):
     env = gridworld_v0.parallel_env(map="ISR", max_steps=60)
-    shielded = ShieldedParallelEnv(env, SCHEMES[scheme](env.abstraction, k=2), mode="mask")
+    shielded = ShieldedParallelEnv(env, _scheme(scheme, env), mode="mask")
     rng = np.random.default_rng(1)
     _, infos = shielded.reset(seed=1)
     while shielded.agents:
@@ -255,5 +269,18 @@ def test_bad_mode_and_bad_shielding():
             return proposed, (False,) * len(proposed)
 
     ShieldedParallelEnv(env, NoMask())
-    with pytest.raises(ShieldError, match="lacks safe_actions"):
+    with pytest.raises(ShieldError, match="NoMask does not declare the capability 'safe_actions'"):
         ShieldedParallelEnv(env, NoMask(), mode="mask")
+
+    class Undeclared(NoMask):  # has the method, but does not say so
+        def safe_actions(self, state):
+            return (frozenset({STAY}),) * len(state)
+
+    with pytest.raises(ShieldError, match="does not declare the capability 'safe_actions'"):
+        ShieldedParallelEnv(env, Undeclared(), mode="mask")
+
+    class Lying(NoMask):  # says so, but has no such method
+        capabilities = Capabilities(safe_actions=True)
+
+    with pytest.raises(ShieldError, match=r"declares the capability 'safe_actions' but has no"):
+        ShieldedParallelEnv(env, Lying(), mode="mask")

@@ -41,7 +41,7 @@ class CentralizedMachine(ShieldMachine):
 
 
 TestCentralizedMachine = CentralizedMachine.TestCase
-TestCentralizedMachine.settings = settings(max_examples=40, stateful_step_count=15, deadline=None)
+TestCentralizedMachine.settings = settings(max_examples=100, stateful_step_count=15, deadline=None)
 
 
 class PassThrough:

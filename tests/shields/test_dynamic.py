@@ -49,7 +49,7 @@ class DynamicMachine(ShieldMachine):
 
 
 TestDynamicMachine = DynamicMachine.TestCase
-TestDynamicMachine.settings = settings(max_examples=30, stateful_step_count=12, deadline=None)
+TestDynamicMachine.settings = settings(max_examples=100, stateful_step_count=12, deadline=None)
 
 
 def test_checker_accepts_dynamic_shields():
@@ -195,7 +195,7 @@ def test_bdd_decide_equals_nearest_over_enumeration(monkeypatch):
         assert want in ok
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(data=st.data())
 def test_dynamic_decides_as_centralized(data):
     """With the default radius 2k, a dynamic group holds every agent that can interact with

@@ -48,7 +48,7 @@ class FactoredMachine(ShieldMachine):
 
 
 TestFactoredMachine = FactoredMachine.TestCase
-TestFactoredMachine.settings = settings(max_examples=30, stateful_step_count=12, deadline=None)
+TestFactoredMachine.settings = settings(max_examples=100, stateful_step_count=12, deadline=None)
 
 
 def test_checker_accepts_factored_shields():

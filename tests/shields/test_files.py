@@ -1,5 +1,5 @@
-"""Shield files: round trips (JSON, npz), validation errors, DOT, the independent check,
-and the fast output function against ``kstep.nearest``."""
+"""Shield files and their Mealy machines: round trips (JSON, npz), validation errors,
+joint-action codes, DOT, and the independent check."""
 
 from __future__ import annotations
 
@@ -7,42 +7,22 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from mbds_formal.envs.gridmap import parse_map
 from mbds_formal.errors import FormatError
-from mbds_formal.shields import files
-from mbds_formal.shields.kstep import nearest
+from mbds_formal.shields import files, mealy, schemes
 
 GRID = parse_map("name tiny\ngrid\n....\n.#..\n....\n")
 
 
 @pytest.fixture(scope="module")
 def central():
-    return files.synthesize(GRID, 2, 2, "central", [(0, 0), (0, 2)])
-
-
-@settings(max_examples=50, deadline=None)
-@given(
-    st.integers(1, 3).flatmap(
-        lambda m: st.tuples(
-            st.lists(st.integers(0, 4), min_size=m, max_size=m).map(tuple),
-            st.sets(st.lists(st.integers(0, 4), min_size=m, max_size=m).map(tuple), min_size=1),
-        )
-    )
-)
-def test_fast_nearest_equals_nearest(case):
-    proposal, allowed = case
-    ranks = [{a: a for a in range(5)}] * len(proposal)
-    assert files.fast_nearest(proposal, frozenset(allowed), ranks) == nearest(
-        proposal, frozenset(allowed), ranks
-    )
+    return schemes.synthesize(GRID, 2, 2, "central", [(0, 0), (0, 2)])
 
 
 def test_codes():
-    assert files.encode_action((1, 0, 4)) == 29
-    assert files.decode_action(29, 3) == (1, 0, 4)
+    assert mealy.encode_action((1, 0, 4)) == 29
+    assert mealy.decode_action(29, 3) == (1, 0, 4)
 
 
 def test_json_round_trip_and_check(central, tmp_path):
@@ -57,7 +37,7 @@ def test_json_round_trip_and_check(central, tmp_path):
         2,
         "central",
     )
-    assert files.verify_machine(back, back.machines[0]) is None
+    assert mealy.verify_machine(back, back.machines[0]) is None
     total, per = back.machines[0].changed()
     assert total > 0 and len(per) == 2
 
@@ -113,30 +93,30 @@ def test_not_json():
 def test_check_finds_a_tampered_output(central):
     d = _doc(central)
     # state 0: agents at (0,0), (0,2); make input (right, left) execute as-is -> collision
-    bad = files.encode_action((4, 3))
+    bad = mealy.encode_action((4, 3))
     for e in d["machines"][0]["edges"]:
         if e[0] == 0 and bad in e[3]:
             e[3].remove(bad)
     d["machines"][0]["edges"].append([0, bad, -1, [bad]])
     sf = files.loads(json.dumps(d))
-    trace = files.verify_machine(sf, sf.machines[0])
+    trace = mealy.verify_machine(sf, sf.machines[0])
     assert trace is not None and "collision" in trace[-1]
 
 
 def test_dot(central):
-    dot = files.to_dot(central.machines[0], GRID.cols)
+    dot = mealy.to_dot(central.machines[0], GRID.cols)
     assert dot.startswith("digraph shield {") and "t=0: (0,0) (0,2)" in dot
 
 
 def test_scheme_files_have_one_machine_per_initial_group():
-    fac = files.synthesize(GRID, 3, 1, "factored", [(0, 0), (0, 1), (2, 3)])
+    fac = schemes.synthesize(GRID, 3, 1, "factored", [(0, 0), (0, 1), (2, 3)])
     assert [m.group for m in fac.machines] == [(0, 1), (2,)]
     assert fac.config == {"region_size": 3, "capacity": 2}
-    dyn = files.synthesize(GRID, 2, 1, "dynamic", [(0, 0), (2, 3)], radius=2)
+    dyn = schemes.synthesize(GRID, 2, 1, "dynamic", [(0, 0), (2, 3)], radius=2)
     assert [m.group for m in dyn.machines] == [(0,), (1,)]
     for sf in (fac, dyn):
         back = files.loads(files.dump_json(sf))
-        assert all(files.verify_machine(back, m) is None for m in back.machines)
+        assert all(mealy.verify_machine(back, m) is None for m in back.machines)
 
 
 def test_central_machine_local_equals_global():
@@ -144,10 +124,10 @@ def test_central_machine_local_equals_global():
     from mbds_formal.envs.gridworld import GridworldAbstraction
     from mbds_formal.shields.kstep import ShieldGame
 
-    sf = files.synthesize(GRID, 2, 2, "central", [(0, 0), (2, 1)])
+    sf = schemes.synthesize(GRID, 2, 2, "central", [(0, 0), (2, 1)])
     ab = GridworldAbstraction(GRID, 2)
     sh = ShieldGame(ab).kstep(ab.abstract([(0, 0), (2, 1)]), 2)
-    glob = files.enumerate_mealy(
+    glob = mealy.enumerate_mealy(
         lambda t, cs: sh.allowed(t, tuple((c,) for c in cs)), ab, (0, 1), (0, 9), 2
     )
     assert sf.machines[0].states == glob.states and sf.machines[0].edges == glob.edges

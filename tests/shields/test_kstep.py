@@ -3,6 +3,8 @@ the terminal condition."""
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -43,7 +45,7 @@ def _compare(ab, game, origin, k, terminal, explicit, safe):
     return shield
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.data())
 def test_layers_match_explicit_solver_gridworld(data):
     grid = data.draw(small_maps())
@@ -119,6 +121,47 @@ def test_nearest_tie_break():
     assert nearest((1, 1, 1), allowed, ranks) == (1, 1, 1)
     with pytest.raises(ShieldError):
         nearest((1, 1, 1), set(), ranks)
+    with pytest.raises(ShieldError):
+        nearest((1, 1, 1), lambda b: False, ranks)
+
+
+def _brute_nearest(proposal, allowed, ranks):
+    """The reference: every joint action of the agents' actions, the allowed ones sorted by
+    (agents changed, changed agents not given their first action, ranks), the first."""
+
+    def key(b):
+        changed = [i for i, (p, a) in enumerate(zip(proposal, b, strict=True)) if p != a]
+        return (
+            len(changed),
+            sum(1 for i in changed if ranks[i][b[i]] != 0),
+            tuple(ranks[i][a] for i, a in enumerate(b)),
+        )
+
+    everything = itertools.product(*(sorted(r) for r in ranks))
+    return min((b for b in everything if b in allowed), key=key)
+
+
+@st.composite
+def _nearest_cases(draw):
+    m = draw(st.integers(1, 4))
+    # per agent its actions and their ranks (a permutation: rank 0 is "stay")
+    ranks = []
+    for _ in range(m):
+        acts = draw(st.lists(st.integers(0, 6), min_size=1, max_size=5, unique=True))
+        ranks.append({a: r for r, a in enumerate(draw(st.permutations(acts)))})
+    joint = st.tuples(*(st.sampled_from(sorted(r)) for r in ranks))
+    allowed = draw(st.sets(joint, min_size=1, max_size=40))
+    return draw(joint), allowed, ranks
+
+
+@settings(max_examples=300, deadline=None)
+@given(_nearest_cases(), st.booleans())
+def test_nearest_equals_brute_force(case, as_test):
+    """``nearest`` over a set and over a membership test, against the reference: sparse
+    and dense sets, groups of 1..4 agents, actions of any ranks."""
+    proposal, allowed, ranks = case
+    given_ = (lambda b: b in allowed) if as_test else frozenset(allowed)
+    assert nearest(proposal, given_, ranks) == _brute_nearest(proposal, allowed, ranks)
 
 
 def test_decide_replaces_only_what_is_needed():

@@ -14,9 +14,9 @@ from mbds_formal.envs.abstraction import joint_actions
 from mbds_formal.envs.gridmap import parse_map
 from mbds_formal.envs.gridworld import DOWN, RIGHT, STAY, GridworldAbstraction
 from mbds_formal.shields.centralized import CentralizedShielding
-from mbds_formal.shields.check import MaskingShielding
 from mbds_formal.shields.dynamic import DynamicShielding
 from mbds_formal.shields.factored import FactoredShielding
+from mbds_formal.shields.interface import MaskingShielding
 from tests.shields.helpers import small_maps, starts
 
 

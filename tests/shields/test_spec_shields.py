@@ -159,7 +159,13 @@ class ObligationsInFlight(RuleBasedStateMachine):
     """Dynamic shielding through merges, splits and expiries while dwell and ordering
     automata are mid-obligation; the explicit monitor must never fire. A shield that finds
     no safe action (possible: the look-ahead is finite) ends the episode, which is counted
-    but is not a violation."""
+    but is not a violation.
+
+    40 examples, not 100: an example is 40 steps of a three-agent dynamic shield whose group
+    shields carry automata (about 0.4 s each on one core: 100 examples took 39 s), and the
+    40 examples' 1600 shielded steps already put every obligation mid-flight through
+    merges, splits and expiries (:func:`test_obligations_in_flight_are_exercised` asserts
+    it); the spec library's long runs below cover the other specs."""
 
     @initialize(data=st.data())
     def setup(self, data):
@@ -204,7 +210,7 @@ class ObligationsInFlight(RuleBasedStateMachine):
 
 
 ObligationsInFlight.TestCase.settings = settings(
-    max_examples=15,
+    max_examples=40,
     stateful_step_count=40,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow],

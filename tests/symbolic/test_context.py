@@ -23,12 +23,12 @@ from mbds_formal.ltl.ast import (
     UnOp,
     Var,
 )
-from mbds_formal.symbolic.backend import and_exists, available_backends, backend_name
+from mbds_formal.symbolic.backend import and_exists, backend_name
 from mbds_formal.symbolic.context import SymbolicContext
 from mbds_formal.symbolic.relation import PartitionedRelation
+from tests.conftest import BACKENDS as BACKENDS_AVAILABLE
 
-BACKENDS_AVAILABLE = available_backends()
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
 
 
 def make(backend):

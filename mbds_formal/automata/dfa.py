@@ -1,4 +1,7 @@
-"""The safety automaton type: a complete deterministic monitor with BDD guards.
+"""The deterministic safety automaton type: a complete deterministic monitor with BDD guards.
+
+(Formerly ``automata/safety.py``, a name that read like the safety-game solvers of
+:mod:`mbds_formal.games.safety`; that module is now a deprecated re-export of this one.)
 
 A :class:`SafetyAutomaton` reads one *letter* per step, a valuation of its
 atoms (:class:`~mbds_formal.ltl.ast.AP` or :class:`~mbds_formal.ltl.ast.Cmp`).
@@ -22,6 +25,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from typing import Any, TypeAlias
 
+from mbds_formal.errors import AutomatonError, MbdsError
 from mbds_formal.ltl.ast import Atom, fold
 from mbds_formal.ltl.printer import atom_label as _printer_label
 from mbds_formal.symbolic.backend import BDDManager, BDDNode
@@ -38,6 +42,7 @@ __all__ = [
     "guard_to_expr",
     "copy_guard",
     "substitute_guard",
+    "split_node",
 ]
 
 StateId: TypeAlias = int
@@ -61,7 +66,7 @@ def atom_label(atom: Atom) -> str:
 # ------------------------------------------------------------- BDD helpers
 
 
-def _split(u: BDDNode) -> tuple[str, BDDNode, BDDNode]:
+def split_node(u: BDDNode) -> tuple[str, BDDNode, BDDNode]:
     """``(var, low, high)`` of a non-constant node, complement edges resolved."""
     lo, hi = u.low, u.high
     if u.negated:
@@ -124,7 +129,7 @@ def substitute_guard(
     def children(w: BDDNode) -> list[BDDNode]:
         if w == src.true or w == src.false:
             return []
-        _, lo, hi = _split(w)
+        _, lo, hi = split_node(w)
         return [hi, lo]
 
     def combine(w: BDDNode, args: list[BDDNode]) -> BDDNode:
@@ -363,12 +368,27 @@ class SafetyAutomaton:
             out: dict[str, bool] = {}
             for k, val in valuation.items():
                 v = self._lookup.get(k)
-                if v is not None:
-                    out[v] = bool(val)
+                if v is None:
+                    raise AutomatonError(
+                        f"the letter gives a value to {_show_key(k)}, which is not an atom "
+                        f"of this automaton (its atoms: {self._atom_list()})",
+                        hint="key a letter by the automaton's atoms, their labels, or "
+                        "their BDD variables (SafetyAutomaton.var_of)",
+                    )
+                out[v] = bool(val)
             return out
         if len(valuation) != len(self.var_names):
-            raise ValueError(f"a letter has {len(self.var_names)} values, got {len(valuation)}")
+            raise AutomatonError(
+                f"a letter of this automaton has {len(self.var_names)} values, one per atom "
+                f"({self._atom_list()}), got {len(valuation)}",
+                hint="give one bool per atom, in the order of SafetyAutomaton.atoms",
+            )
         return {v: bool(b) for v, b in zip(self.var_names, valuation, strict=True)}
+
+    def _atom_list(self) -> str:
+        labels = [atom_label(a) for a in self.atoms[:8]]
+        more = f", ... ({len(self.atoms)} in all)" if len(self.atoms) > 8 else ""
+        return (", ".join(labels) + more) if labels else "none"
 
     def _step(self, state: StateId, value: Mapping[str, bool]) -> StateId:
         for g, d in self.edges[state]:
@@ -376,10 +396,18 @@ class SafetyAutomaton:
                 if _eval(self.manager, g, value):
                     return d
             except KeyError as e:
-                raise ValueError(
-                    f"the valuation gives no value to the atom variable {e.args[0]}"
+                var = e.args[0]
+                atom = next((a for a, v in self.var_of.items() if v == var), None)
+                shown = var if atom is None else f"{atom_label(atom)} (variable {var})"
+                raise AutomatonError(
+                    f"the letter gives no value to the atom {shown}, which state {state} tests",
+                    hint="give every atom of the automaton a value",
                 ) from None
-        raise ValueError("the letter is outside the care set of the automaton")
+        raise AutomatonError(
+            f"the letter is outside the care set of the automaton (state {state} has no edge "
+            "for it): it is inconsistent with the domains the automaton was built for",
+            hint="give only letters of the care set (SafetyAutomaton.care)",
+        )
 
     def step(self, state: StateId, valuation: Valuation | Letter) -> StateId:
         """The successor of ``state`` on one letter.
@@ -389,8 +417,8 @@ class SafetyAutomaton:
                 sequence of bools indexed like :attr:`atoms`.
 
         Raises:
-            ValueError: an atom the guards test has no value, or the letter is
-                outside the care set.
+            AutomatonError: a key that names no atom, an atom the guards test has no
+                value, a sequence of the wrong length, or a letter outside the care set.
         """
         return self._step(state, self._assignment(valuation))
 
@@ -431,3 +459,12 @@ class SafetyAutomaton:
             f"<SafetyAutomaton {self.num_states} states, {self.num_edges} edges, "
             f"initial {self.initial}, sink {sink}, atoms {[atom_label(a) for a in self.atoms]}>"
         )
+
+
+def _show_key(k: object) -> str:
+    if isinstance(k, str):
+        return repr(k)
+    try:
+        return atom_label(k)  # type: ignore[arg-type]
+    except MbdsError:
+        return repr(k)
