@@ -44,8 +44,8 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
     "FactoredShielding": ("mbds_formal.shields.factored", "FactoredShielding"),
     "DynamicShielding": ("mbds_formal.shields.dynamic", "DynamicShielding"),
     "gridworld_v0": ("mbds_formal.envs.gridworld_v0", None),
-    "load_map": ("mbds_formal.envs.gridmap", "load_map"),
-    "GridworldAbstraction": ("mbds_formal.envs.gridworld", "GridworldAbstraction"),
+    "load_map": ("mbds_formal.envs.gridworld_maps", "load_map"),
+    "GridworldAbstraction": ("mbds_formal.envs.gridworld_abstraction", "GridworldAbstraction"),
     "ShieldedParallelEnv": ("mbds_formal.marl.wrapper", "ShieldedParallelEnv"),
     "RuntimeMonitor": ("mbds_formal.marl.monitor", "RuntimeMonitor"),
 }

@@ -30,8 +30,8 @@ from typing import Any, cast
 import numpy as np
 
 from mbds_formal.envs import gridworld_local  # noqa: F401  (imported before the children fork)
-from mbds_formal.envs.gridmap import GridMap
-from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import GridMap
 from mbds_formal.envs.gridworld_v0 import N_ACTIONS
 from mbds_formal.shields import schemes
 from mbds_formal.shields.interface import Shielding, missing_capability, supports
@@ -234,7 +234,7 @@ def spec_bench(
     """Dynamic shielding with a spec file (``param N`` set to ``n``): the median step time
     over the steps that built no shield, per agent, and the time of every synthesis of a
     group shield (the product game with the carried automata) during the walk."""
-    from mbds_formal.envs.gridmap import load_map
+    from mbds_formal.envs.gridworld_maps import load_map
     from mbds_formal.ltl.spec import load_spec
     from mbds_formal.shields.dynamic import DynamicShielding
     from mbds_formal.shields.obligations import compile_spec

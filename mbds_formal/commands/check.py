@@ -55,7 +55,7 @@ def _cell(sf, c: int) -> str:
 def run(args: argparse.Namespace) -> int:
     import time
 
-    from mbds_formal.envs.gridworld import GridworldAbstraction
+    from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
     from mbds_formal.shields import files, mealy, schemes
     from mbds_formal.shields.check import explore_closed_loop
 

@@ -44,8 +44,8 @@ def _say(text: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mbds_formal.envs.gridmap import load_map, map_spec_text
-    from mbds_formal.envs.gridworld import GridworldAbstraction
+    from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
+    from mbds_formal.envs.gridworld_maps import load_map, map_spec_text
     from mbds_formal.errors import ExperimentError
     from mbds_formal.ltl.spec import parse_spec
     from mbds_formal.marl.experiment import RunConfig, run_one

@@ -64,7 +64,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mbds_formal.envs.gridmap import BUILTIN_MAPS, load_map
+    from mbds_formal.envs.gridworld_maps import BUILTIN_MAPS, load_map
     from mbds_formal.limits import MAX_AGENTS, MAX_K
     from mbds_formal.marl.experiment import RunConfig, assign_targets, parse_methods, run_experiment
     from mbds_formal.marl.results import (

@@ -85,7 +85,7 @@ class _Setup:
 
 
 def _builtin_spec(grid, agents: int):
-    from mbds_formal.envs.gridmap import map_spec_text
+    from mbds_formal.envs.gridworld_maps import map_spec_text
     from mbds_formal.ltl.spec import parse_spec
 
     return parse_spec(map_spec_text(grid, agents), file=f"<builtin {grid.name}>")
@@ -109,7 +109,7 @@ def _spec_text(path: str, relative_to: Path | None = None) -> str:
 
 
 def _from_shield_file(args: argparse.Namespace) -> _Setup:
-    from mbds_formal.envs.gridmap import load_map
+    from mbds_formal.envs.gridworld_maps import load_map
     from mbds_formal.errors import ShieldError
     from mbds_formal.ltl.spec import parse_spec
     from mbds_formal.shields import files
@@ -158,7 +158,7 @@ def _from_shield_file(args: argparse.Namespace) -> _Setup:
 
 
 def _setup(args: argparse.Namespace) -> _Setup:
-    from mbds_formal.envs.gridmap import load_map
+    from mbds_formal.envs.gridworld_maps import load_map
     from mbds_formal.ltl.spec import parse_spec
 
     if Path(args.spec).suffix in (".json", ".npz"):
@@ -241,7 +241,7 @@ def _write_lines(records, out: str, on_line) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from mbds_formal.envs.gridworld import GridworldAbstraction
+    from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
     from mbds_formal.errors import ShieldError
     from mbds_formal.marl.closed_loop import closed_loop, make_proposer
     from mbds_formal.marl.monitor import RuntimeMonitor

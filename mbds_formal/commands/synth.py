@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 
 from mbds_formal.commands.common import positive_int
-from mbds_formal.envs.gridmap import load_map
+from mbds_formal.envs.gridworld_maps import load_map
 from mbds_formal.errors import ShieldError
 
 __all__ = ["add_parser", "run"]

@@ -42,7 +42,7 @@ from mbds_formal.envs.abstraction import (
     State,
     declare_group,
 )
-from mbds_formal.envs.gridworld import (
+from mbds_formal.envs.gridworld_abstraction import (
     DELTA,
     DOWN,
     LEFT,

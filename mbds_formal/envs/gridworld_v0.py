@@ -1,9 +1,9 @@
 """``gridworld_v0``: the multi-agent gridworld as a PettingZoo :class:`~pettingzoo.ParallelEnv`.
 
-N agents move on a :class:`~mbds_formal.envs.gridmap.GridMap` (the Melo & Veloso
+N agents move on a :class:`~mbds_formal.envs.gridworld_maps.GridMap` (the Melo & Veloso
 benchmark maps ``ISR``, ``MIT``, ``Pentagon``, ``SUNY`` or any ``.map`` file),
 each towards its own goal. The moves are those of
-:class:`~mbds_formal.envs.gridworld.GridworldAbstraction` (0 stay, 1 up, 2 down,
+:class:`~mbds_formal.envs.gridworld_abstraction.GridworldAbstraction` (0 stay, 1 up, 2 down,
 3 left, 4 right; into a wall or off the map the agent stays, without penalty),
 so a shield built on that abstraction consumes :meth:`GridworldEnv.abstract_state`
 directly.
@@ -51,13 +51,13 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from mbds_formal.envs.abstraction import State
-from mbds_formal.envs.gridmap import Cell, GridMap, load_map
-from mbds_formal.envs.gridworld import N_ACTIONS, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import N_ACTIONS, GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import Cell, GridMap, load_map
 from mbds_formal.errors import ExperimentError
 
 __all__ = ["GridworldEnv", "parallel_env", "env", "N_ACTIONS", "AGENT_COLORS"]
 
-"""0 stay, 1 up, 2 down, 3 left, 4 right (as in :mod:`mbds_formal.envs.gridworld`)."""
+"""0 stay, 1 up, 2 down, 3 left, 4 right (as in :mod:`mbds_formal.envs.gridworld_abstraction`)."""
 
 AGENT_COLORS: tuple[tuple[int, int, int], ...] = (
     (31, 119, 180),

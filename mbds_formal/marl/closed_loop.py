@@ -33,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from mbds_formal.envs.abstraction import JointAction, State
-from mbds_formal.envs.gridmap import Cell
-from mbds_formal.envs.gridworld import N_ACTIONS, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import N_ACTIONS, GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import Cell
 from mbds_formal.errors import MbdsError, ShieldError
 from mbds_formal.games.explicit import eval_formula
 from mbds_formal.ltl.ast import atoms

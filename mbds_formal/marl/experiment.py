@@ -48,7 +48,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-from mbds_formal.envs.gridmap import Cell, GridMap, load_map
+from mbds_formal.envs.gridworld_maps import Cell, GridMap, load_map
 from mbds_formal.errors import ExperimentError
 from mbds_formal.marl.learners import Transition
 from mbds_formal.marl.results import TARGETS, EpisodeRecord, RunConfig, RunResult
@@ -105,8 +105,8 @@ def make_shielding(scheme: str, abstraction, k: int):
 def _monitor_spec(map_text: str, agents: int):
     """The map's collision + obstacle spec, compiled for the runtime monitor (once per
     process and map: the obstacle automata take a moment to build)."""
-    from mbds_formal.envs.gridmap import map_spec_text, parse_map
-    from mbds_formal.envs.gridworld import GridworldAbstraction
+    from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
+    from mbds_formal.envs.gridworld_maps import map_spec_text, parse_map
     from mbds_formal.ltl.spec import parse_spec
     from mbds_formal.shields.obligations import compile_spec
 

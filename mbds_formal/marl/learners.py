@@ -45,7 +45,7 @@ from typing import NamedTuple, Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
 
-from mbds_formal.envs.gridworld import N_ACTIONS
+from mbds_formal.envs.gridworld_abstraction import N_ACTIONS
 from mbds_formal.errors import ExperimentError
 
 __all__ = [

@@ -55,7 +55,7 @@ import itertools
 from typing import ClassVar
 
 from mbds_formal.envs.abstraction import Group, JointAction, State
-from mbds_formal.envs.gridworld import STAY, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import STAY, GridworldAbstraction
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.spec import Spec
 from mbds_formal.shields.dynamic import GroupSchemeSnapshots, ObligationWatch

@@ -36,8 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from mbds_formal.envs.gridmap import GridMap, parse_map
-from mbds_formal.envs.gridworld import N_ACTIONS, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import N_ACTIONS, GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import GridMap, parse_map
 from mbds_formal.errors import FormatError, ShieldError
 from mbds_formal.shields.mealy import MealyMachine
 from mbds_formal.shields.obligations import CompiledSpec

@@ -24,7 +24,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from mbds_formal.envs.gridworld import N_ACTIONS, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import N_ACTIONS, GridworldAbstraction
 from mbds_formal.errors import ShieldError
 from mbds_formal.shields.kstep import nearest
 from mbds_formal.shields.obligations import Obligation

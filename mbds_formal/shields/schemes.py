@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from mbds_formal.envs.abstraction import FiniteAbstraction, Group, State
-from mbds_formal.envs.gridmap import GridMap
-from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import GridMap
 from mbds_formal.errors import FormatError, ShieldError
 from mbds_formal.ltl.spec import Spec
 from mbds_formal.shields.centralized import CentralizedShielding

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from mbds_formal.cli import main
-from mbds_formal.envs.gridmap import load_map
-from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import load_map
 from tests.conftest import REPO
 
 LIBRARY = sorted((REPO / "specs" / "gridworld").glob("*.ltl"))

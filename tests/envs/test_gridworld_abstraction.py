@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mbds_formal.envs.abstraction import FiniteAbstraction, joint_actions
-from mbds_formal.envs.gridmap import GridMap, load_map, parse_map
-from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import GridMap, load_map, parse_map
 from mbds_formal.errors import ShieldError
 from mbds_formal.symbolic.context import SymbolicContext
 from tests.shields.helpers import small_maps

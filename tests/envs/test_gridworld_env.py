@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from mbds_formal.envs import gridworld_v0
-from mbds_formal.envs.gridmap import BUILTIN_MAPS, load_map, parse_map
-from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP
+from mbds_formal.envs.gridworld_abstraction import DOWN, LEFT, RIGHT, STAY, UP
+from mbds_formal.envs.gridworld_maps import BUILTIN_MAPS, load_map, parse_map
 from mbds_formal.errors import ExperimentError, MbdsError
 
 # a 3 x 4 room with one obstacle at (1, 1)

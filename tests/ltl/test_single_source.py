@@ -27,8 +27,8 @@ def test_x1_guarantee_is_a_gr1_transition_to_classify_and_a_step_to_the_shields(
     assert gr1_kind(parse_formula("G(a -> X[2] b)")) is None  # two steps: not GR(1)
     # the shields split a spec with classify's kinds: the same guarantee is a one-step
     # obligation there, not refused and not a general monitor
-    from mbds_formal.envs.gridmap import parse_map
-    from mbds_formal.envs.gridworld import GridworldAbstraction
+    from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
+    from mbds_formal.envs.gridworld_maps import parse_map
     from mbds_formal.shields.obligations import compile_spec
 
     ab = GridworldAbstraction(parse_map("grid\n....\n.#..\n....\n"), 2)

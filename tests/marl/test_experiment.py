@@ -344,7 +344,7 @@ def test_comparisons_with_one_seed_or_no_arrivals_say_na():
 
 # ---------------------------------------------------------------- targets
 def test_random_targets_are_seeded_distinct_and_off_the_starts():
-    from mbds_formal.envs.gridmap import load_map
+    from mbds_formal.envs.gridworld_maps import load_map
 
     for name in ("ISR", "MIT", "Pentagon", "SUNY"):
         grid = load_map(name)
@@ -359,7 +359,7 @@ def test_random_targets_are_seeded_distinct_and_off_the_starts():
 
 
 def test_run_with_random_targets_records_them(tmp_path):
-    from mbds_formal.envs.gridmap import load_map
+    from mbds_formal.envs.gridworld_maps import load_map
 
     fixed = run_one(_cfg("cq", episodes=2))
     assert fixed.goals == load_map("ISR").goals

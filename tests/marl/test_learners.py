@@ -8,8 +8,8 @@ from collections import deque
 import numpy as np
 import pytest
 
-from mbds_formal.envs.gridmap import GridMap, load_map, parse_map
-from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import GridMap, load_map, parse_map
 from mbds_formal.errors import ExperimentError
 from mbds_formal.marl.cq import CQConfig, CQLearner
 from mbds_formal.marl.learners import (

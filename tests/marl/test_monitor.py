@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from pettingzoo.test import parallel_api_test
 
 from mbds_formal.envs import gridworld_v0
-from mbds_formal.envs.gridmap import load_map, parse_map
-from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import load_map, parse_map
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.spec import load_spec, parse_spec
 from mbds_formal.marl.closed_loop import closed_loop, hot_cells, make_proposer

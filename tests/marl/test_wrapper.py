@@ -7,8 +7,8 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 from mbds_formal.envs import gridworld_v0
-from mbds_formal.envs.gridmap import load_map, parse_map
-from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP
+from mbds_formal.envs.gridworld_abstraction import DOWN, LEFT, RIGHT, STAY, UP
+from mbds_formal.envs.gridworld_maps import load_map, parse_map
 from mbds_formal.errors import ShieldError
 from mbds_formal.marl import ShieldableEnv, ShieldedParallelEnv
 from mbds_formal.shields import Capabilities, DynamicShielding, supports

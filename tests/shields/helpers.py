@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant
 
 from mbds_formal.envs.abstraction import FiniteAbstraction, Group, JointAction, State
-from mbds_formal.envs.gridmap import GridMap
-from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import GridMap
 from mbds_formal.games.explicit import ExplicitGame
 from mbds_formal.ltl.ast import IntRange
 

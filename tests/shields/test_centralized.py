@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 from hypothesis.stateful import initialize, rule
 
 from mbds_formal.envs.abstraction import joint_actions
-from mbds_formal.envs.gridmap import parse_map
-from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import parse_map
 from mbds_formal.shields.centralized import CentralizedShielding
 from mbds_formal.shields.check import check_shielding
 from tests.shields.helpers import ShieldMachine, one_step_safe

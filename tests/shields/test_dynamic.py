@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 from hypothesis.stateful import initialize, rule
 
 from mbds_formal.envs.abstraction import joint_actions
-from mbds_formal.envs.gridmap import parse_map
-from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import DOWN, LEFT, RIGHT, STAY, UP, GridworldAbstraction
 from mbds_formal.envs.gridworld_local import LocalGridAbstraction
+from mbds_formal.envs.gridworld_maps import parse_map
 from mbds_formal.errors import ShieldError
 from mbds_formal.shields.centralized import CentralizedShielding
 from mbds_formal.shields.check import check_shielding

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from mbds_formal.envs.gridmap import parse_map
+from mbds_formal.envs.gridworld_maps import parse_map
 from mbds_formal.errors import FormatError
 from mbds_formal.shields import files, mealy, schemes
 
@@ -121,7 +121,7 @@ def test_scheme_files_have_one_machine_per_initial_group():
 
 def test_central_machine_local_equals_global():
     """The built-in central machine (local game) equals the one from the global game."""
-    from mbds_formal.envs.gridworld import GridworldAbstraction
+    from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
     from mbds_formal.shields.kstep import ShieldGame
 
     sf = schemes.synthesize(GRID, 2, 2, "central", [(0, 0), (2, 1)])

@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mbds_formal.envs.abstraction import joint_actions
-from mbds_formal.envs.gridmap import parse_map
-from mbds_formal.envs.gridworld import DOWN, LEFT, RIGHT, STAY, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import DOWN, LEFT, RIGHT, STAY, GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import parse_map
 from mbds_formal.errors import ShieldError
 from mbds_formal.games.explicit import eval_formula, explicit_bounded_safety, explicit_safety
 from mbds_formal.ltl import parse_spec

@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from mbds_formal.envs.abstraction import joint_actions
-from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.ast import Cmp, Formula, Int, IntRange, Pos, Var
 from mbds_formal.ltl.classify import is_syntactic_safety

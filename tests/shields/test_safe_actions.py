@@ -11,8 +11,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from mbds_formal.envs.abstraction import joint_actions
-from mbds_formal.envs.gridmap import parse_map
-from mbds_formal.envs.gridworld import DOWN, RIGHT, STAY, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import DOWN, RIGHT, STAY, GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import parse_map
 from mbds_formal.shields.centralized import CentralizedShielding
 from mbds_formal.shields.dynamic import DynamicShielding
 from mbds_formal.shields.factored import FactoredShielding

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from mbds_formal.envs.gridmap import parse_map
-from mbds_formal.envs.gridworld import RIGHT, STAY, GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import RIGHT, STAY, GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import parse_map
 from mbds_formal.errors import FormatError, ShieldError
 from mbds_formal.shields import schemes
 from mbds_formal.shields.centralized import CentralizedShielding

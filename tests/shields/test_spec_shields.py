@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
 from mbds_formal.cli import main
-from mbds_formal.envs.gridmap import load_map, parse_map
-from mbds_formal.envs.gridworld import GridworldAbstraction
+from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
+from mbds_formal.envs.gridworld_maps import load_map, parse_map
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.spec import load_spec, parse_spec
 from mbds_formal.marl.closed_loop import closed_loop, make_proposer

@@ -31,7 +31,7 @@ from mbds_formal.envs.abstraction import (
     VariableDecl,
     declare_group,
 )
-from mbds_formal.envs.gridmap import Cell, GridMap
+from mbds_formal.envs.gridworld_maps import Cell, GridMap
 from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.ast import Cmp, Formula, Int, IntRange, Var, conjoin
 from mbds_formal.symbolic.backend import BDDNode

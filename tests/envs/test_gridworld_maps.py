@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from mbds_formal.envs.gridmap import BUILTIN_MAPS, load_map, parse_map
+from mbds_formal.envs.gridworld_maps import BUILTIN_MAPS, load_map, parse_map
 from mbds_formal.errors import FormatError
 
 EXPECTED = {  # size and free-cell counts from the reference README
