@@ -20,9 +20,9 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
     "FiniteAbstraction": ("mbds_formal.envs.abstraction", "FiniteAbstraction"),
     "LocalizableAbstraction": ("mbds_formal.envs.abstraction", "LocalizableAbstraction"),
     "LocalView": ("mbds_formal.envs.abstraction", "LocalView"),
-    "GridMap": ("mbds_formal.envs.gridmap", "GridMap"),
-    "load_map": ("mbds_formal.envs.gridmap", "load_map"),
-    "GridworldAbstraction": ("mbds_formal.envs.gridworld", "GridworldAbstraction"),
+    "GridMap": ("mbds_formal.envs.gridworld_maps", "GridMap"),
+    "load_map": ("mbds_formal.envs.gridworld_maps", "load_map"),
+    "GridworldAbstraction": ("mbds_formal.envs.gridworld_abstraction", "GridworldAbstraction"),
     "gridworld_v0": ("mbds_formal.envs.gridworld_v0", None),
 }
 """Public name -> (module, attribute; ``None``: the module itself)."""
