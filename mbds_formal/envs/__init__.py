@@ -24,6 +24,9 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
     "load_map": ("mbds_formal.envs.gridworld_maps", "load_map"),
     "GridworldAbstraction": ("mbds_formal.envs.gridworld_abstraction", "GridworldAbstraction"),
     "gridworld_v0": ("mbds_formal.envs.gridworld_v0", None),
+    "ParticleAbstraction": ("mbds_formal.envs.particle_abstraction", "ParticleAbstraction"),
+    "spread_v0": ("mbds_formal.envs.spread_v0", None),
+    "adversary_v0": ("mbds_formal.envs.adversary_v0", None),
 }
 """Public name -> (module, attribute; ``None``: the module itself)."""
 

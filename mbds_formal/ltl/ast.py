@@ -35,6 +35,7 @@ from typing import Any, Literal, TypeAlias, TypeVar
 
 __all__ = [
     "conjoin",
+    "variables_of",
     "Pos",
     "Const",
     "AP",
@@ -280,6 +281,25 @@ class EnumDomain:
 Domain: TypeAlias = BoolDomain | IntRange | EnumDomain
 
 # ------------------------------------------------------------------- helpers
+
+
+def variables_of(f: Formula) -> set[str]:
+    """The variables a formula's atoms mention (primes dropped)."""
+    out: set[str] = set()
+    for g in subformulas(f):
+        if isinstance(g, AP):
+            out.add(g.name.rstrip("'"))
+        elif isinstance(g, Cmp):
+            stack: list[object] = [g.lhs, g.rhs]
+            while stack:
+                t = stack.pop()
+                if isinstance(t, Var):
+                    out.add(t.name.rstrip("'"))
+                elif isinstance(t, Arith):
+                    stack += [t.lhs, t.rhs]
+                elif isinstance(t, UnOp):
+                    stack.append(t.arg)
+    return out
 
 
 def conjoin(fs: Iterable[Formula]) -> Formula:

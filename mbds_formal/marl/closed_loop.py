@@ -37,9 +37,9 @@ from mbds_formal.envs.gridworld_abstraction import N_ACTIONS, GridworldAbstracti
 from mbds_formal.envs.gridworld_maps import Cell
 from mbds_formal.errors import MbdsError, ShieldError
 from mbds_formal.games.explicit import eval_formula
-from mbds_formal.ltl.ast import atoms
+from mbds_formal.ltl.ast import atoms, variables_of
 from mbds_formal.marl.monitor import RuntimeMonitor
-from mbds_formal.shields.obligations import CompiledSpec, variables_of
+from mbds_formal.shields.obligations import CompiledSpec
 
 __all__ = [
     "PROPOSALS",

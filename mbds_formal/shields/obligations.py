@@ -39,8 +39,6 @@ from mbds_formal.envs.abstraction import AgentId, FiniteAbstraction, Group, Stat
 from mbds_formal.errors import MbdsError, ShieldError
 from mbds_formal.games.explicit import eval_formula
 from mbds_formal.ltl.ast import (
-    AP,
-    Arith,
     BinOp,
     Cmp,
     Formula,
@@ -48,7 +46,7 @@ from mbds_formal.ltl.ast import (
     UnOp,
     Var,
     atoms,
-    subformulas,
+    variables_of,
 )
 from mbds_formal.ltl.classify import check_safety, conjuncts, gr1_kind
 from mbds_formal.ltl.spec import Spec
@@ -63,32 +61,12 @@ __all__ = [
     "ObligationTracker",
     "compile_spec",
     "instances",
-    "variables_of",
     "Memory",
 ]
 
 ObligationKind = Literal["invariant", "step", "monitor"]
 Memory = tuple[StateId, ...]
 """The automaton states of a sequence of monitor obligations."""
-
-
-def variables_of(f: Formula) -> set[str]:
-    """The variables a formula's atoms mention (primes dropped)."""
-    out: set[str] = set()
-    for g in subformulas(f):
-        if isinstance(g, AP):
-            out.add(g.name.rstrip("'"))
-        elif isinstance(g, Cmp):
-            stack: list[object] = [g.lhs, g.rhs]
-            while stack:
-                t = stack.pop()
-                if isinstance(t, Var):
-                    out.add(t.name.rstrip("'"))
-                elif isinstance(t, Arith):
-                    stack += [t.lhs, t.rhs]
-                elif isinstance(t, UnOp):
-                    stack.append(t.arg)
-    return out
 
 
 def instances(f: Formula) -> list[Formula]:

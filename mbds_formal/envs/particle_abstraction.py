@@ -1,0 +1,808 @@
+"""A sound finite abstraction of mpe2's particle dynamics, and its local views.
+
+States. Agent ``i`` has four state variables: its position cell ``x{i}``, ``y{i}``
+(``floor(x / h_p)``, cells of side ``h_p`` = ``position_resolution`` world units)
+and its velocity cell ``vx{i}``, ``vy{i}`` per axis: cell ``0`` is *exactly* zero,
+cell ``j > 0`` is ``((j-1) h_v, j h_v]``, cell ``-j`` its mirror
+(``h_v`` = ``velocity_resolution``). Actions ``act{i}``: mpe2's 0 stay, 1 left,
+2 right, 3 down, 4 up, and 5 brake (with ``brake=True``).
+
+Successors (:func:`~mbds_formal.envs.particles.velocity_successor`,
+:func:`~mbds_formal.envs.particles.position_offsets`): interval arithmetic on the
+cells as closed intervals, padded outward by ``1e-9`` relative, of mpe2's
+integration as it really runs (:mod:`mbds_formal.envs.particles`):
+
+- ``x' = x + v dt`` with the *old* velocity: the offset ``x' - x`` in cells depends
+  on the velocity cell only (exactly 0 for the zero cell), one part per axis;
+- ``v' = (1 - damping) v + (u + f) dt / mass``, the speed clamp if ``max_speed``
+  is set, and the brake law — the brake and the clamp couple the two axes, so the
+  velocity is one part over ``vx, vy, act``. Successor sets are boxes.
+
+So the BDD relation of an agent is three small parts (``x``, ``y``, velocity),
+none of them depending on another agent.
+
+Contact forces. mpe2's soft contact force is nonzero at every distance, so it is a
+*disturbance*: every velocity interval is widened by ``δ`` =
+:meth:`~mbds_formal.envs.particles.ParticlePhysics.disturbance` ``(clearance)``, the
+largest velocity change that the contact forces of all other agents can cause when
+every pair of agents is at least ``2 r + clearance`` apart (about ``4.5e-7`` per
+other agent at the default clearance 0.01; exactly 0 in simple adversary, whose
+agents do not collide). This keeps a group's dynamics independent of the agents
+outside it. The bound holds in every state the shields rely on: the safe states
+require ``2 r + clearance`` between the cells of the agents of a group, and two
+groups are clustered apart by more than that; from an unsafe state the play is lost
+anyway. Hence: for every concrete state satisfying that separation, the abstract
+state of its concrete successor is among the abstract successors (the soundness
+test steps the real mpe2 world).
+
+Safety. Two agents collide (``collide{i}_{j}``, ``collision``) when their cells'
+closest points are nearer than ``2 r + clearance``: with ``m = max(|Δcell| - 1, 0)``
+per axis, ``m_x^2 + m_y^2 < Q2`` where ``Q2`` is the least integer above
+``((2 r + clearance) / h_p)^2`` (over-approximated by ``1e-9`` relative). That is
+conservative: a concrete collision is always an abstract one. ``specs/mpe/collision.ltl``
+writes the same predicate over ``x``/``y`` (parameters :meth:`ParticleAbstraction.spec_params`).
+
+The plane is unbounded; the global abstraction's variables live in a window of
+``±extent`` world units (the frame spec atoms are written in; :meth:`abstract`
+raises outside it), while the shields use :meth:`ParticleAbstraction.local_view`:
+a group's own game over the cells its agents can reach within ``k`` steps, in
+coordinates relative to its first agent's cell (translation invariant, so shields
+are cached on the relative configuration and the velocity cells).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import weakref
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mbds_formal.envs.abstraction import (
+    AgentId,
+    Group,
+    JointAction,
+    Proposition,
+    State,
+    VariableDecl,
+    declare_group,
+)
+from mbds_formal.envs.particles import (
+    ParticlePhysics,
+    position_offsets,
+    velocity_successor,
+)
+from mbds_formal.errors import ShieldError
+from mbds_formal.games.explicit import eval_formula
+from mbds_formal.ltl.ast import Formula, IntRange, variables_of
+from mbds_formal.symbolic.backend import BDDNode
+from mbds_formal.symbolic.context import StateBDD, SymbolicContext, Valuation, Value
+
+__all__ = ["ParticleAbstraction", "LocalParticleAbstraction", "ParticleLocalView", "CellModel"]
+
+Range = tuple[int, int]
+Domains = tuple[Range, Range, Range, Range]
+"""Per agent: the value ranges of ``x``, ``y``, ``vx``, ``vy``."""
+
+_MAX_CELLS = 1 << 14
+_MEMORY_BY_SIZE = (8 << 20, 32 << 20, 64 << 20, 128 << 20, 256 << 20)
+
+
+class CellModel:
+    """The cell tables of a particle world at one resolution (shared by the global
+    abstraction and every local view): velocity successors per (cell, cell, action),
+    position offsets per velocity cell, the collision staircase.
+
+    Raises:
+        ShieldError: a resolution or clearance that is not a positive finite number, or
+            one that needs more than 16384 cells per axis.
+    """
+
+    def __init__(
+        self,
+        physics: ParticlePhysics,
+        *,
+        position_resolution: float,
+        velocity_resolution: float,
+        clearance: float,
+        brake: bool,
+    ) -> None:
+        for name, v in (
+            ("position_resolution", position_resolution),
+            ("velocity_resolution", velocity_resolution),
+        ):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ShieldError(f"{name} must be a positive number of world units, not {v!r}")
+        if not (
+            isinstance(clearance, (int, float)) and math.isfinite(clearance) and clearance >= 0
+        ):
+            raise ShieldError(f"clearance must be a number >= 0, not {clearance!r}")
+        self.physics = physics
+        self.hp = float(position_resolution)
+        self.hv = float(velocity_resolution)
+        self.clearance = float(clearance)
+        self.brake = brake
+        self.delta = physics.disturbance(self.clearance)
+        vcap = physics.terminal_speed(self.clearance)
+        self.nv = max(1, math.ceil((vcap + 1e-6) / self.hv))
+        if self.nv > _MAX_CELLS:
+            raise ShieldError(
+                f"velocity_resolution {self.hv} needs {self.nv} cells per sign for speeds up "
+                f"to {vcap:.3g}: use a coarser resolution (at most {_MAX_CELLS} cells)"
+            )
+        reach = 2.0 * physics.radius + self.clearance
+        self.q2 = math.floor((reach / self.hp) ** 2 * (1.0 + 1e-9)) + 1
+        self.c = math.isqrt(self.q2 - 1) + 1
+        """Largest per-axis cell difference at which two agents may collide."""
+        if self.c > _MAX_CELLS:
+            raise ShieldError(
+                f"position_resolution {self.hp} is too fine for agents of radius "
+                f"{physics.radius} ({self.c} cells across a collision)"
+            )
+        self.stair = [math.isqrt(self.q2 - 1 - (a - 1) ** 2) + 1 for a in range(1, self.c + 1)]
+        """``stair[a-1]``: largest ``|Δy|`` that may collide at ``|Δx| <= a``."""
+        self.actions: tuple[int, ...] = tuple(range(6 if brake else 5))
+        n = self.nv
+        self.offsets = {
+            j: position_offsets(physics.dt, self.hp, self.velocity_interval(j))
+            for j in range(-n, n + 1)
+        }
+        self.vsucc: dict[tuple[int, int, int], tuple[Range, Range]] = {}
+        for jx in range(-n, n + 1):
+            for jy in range(-n, n + 1):
+                ix, iy = self.velocity_interval(jx), self.velocity_interval(jy)
+                for a in self.actions:
+                    ox, oy = velocity_successor(
+                        physics, ix or (0.0, 0.0), iy or (0.0, 0.0), a, self.delta
+                    )
+                    self.vsucc[(jx, jy, a)] = (self.velocity_cells(ox), self.velocity_cells(oy))
+        self._reach: dict[tuple[int, int, int], Domains] = {}
+        self._layers: dict[tuple[int, int], list[Domains]] = {}
+
+    # ------------------------------------------------------------ cells
+    def velocity_interval(self, j: int) -> tuple[float, float] | None:
+        """The closed hull of velocity cell ``j`` (``None``: exactly 0)."""
+        if j == 0:
+            return None
+        if j > 0:
+            return ((j - 1) * self.hv, j * self.hv)
+        return (j * self.hv, (j + 1) * self.hv)
+
+    def velocity_cell(self, v: float) -> int:
+        """The velocity cell of ``v`` (unclipped)."""
+        if v == 0:
+            return 0
+        j = math.ceil(abs(v) / self.hv)
+        return j if v > 0 else -j
+
+    def velocity_cells(self, iv: tuple[float, float] | None) -> Range:
+        """The cells meeting the closed interval ``iv`` (``None``: exactly 0), clipped to
+        the domain (no concrete velocity leaves it: see :meth:`ParticlePhysics.terminal_speed`)."""
+        if iv is None:
+            return (0, 0)
+        n = self.nv
+        lo, hi = self.velocity_cell(iv[0]), self.velocity_cell(iv[1])
+        return (max(-n, min(n, lo)), max(-n, min(n, hi)))
+
+    def position_cell(self, x: float) -> int:
+        return math.floor(x / self.hp)
+
+    def collide(self, dx: int, dy: int) -> bool:
+        """Whether two agents whose cells differ by ``(dx, dy)`` may collide."""
+        mx, my = max(abs(dx) - 1, 0), max(abs(dy) - 1, 0)
+        return mx * mx + my * my < self.q2
+
+    # ------------------------------------------------------------ reachability
+    def reach(self, vx: int, vy: int, t: int) -> Domains:
+        """Hulls of what an agent in velocity cells ``(vx, vy)`` reaches within ``t``
+        steps: position offsets (cells, from its own cell) and velocity cells, per axis.
+
+        Layer by layer (:meth:`layers`), then the hull over times ``0..t``; the layers
+        over-approximate the relation's images, so the hull contains every abstract state
+        reachable within ``t`` steps."""
+        key = (vx, vy, t)
+        hit = self._reach.get(key)
+        if hit is None:
+            ls = self.layers(vx, vy, t)[: t + 1]
+            hit = tuple(
+                (min(layer[a][0] for layer in ls), max(layer[a][1] for layer in ls))
+                for a in range(4)
+            )  # type: ignore[assignment]
+            self._reach[key] = hit  # type: ignore[assignment]
+        return hit  # type: ignore[return-value]
+
+    def layers(self, vx: int, vy: int, t: int) -> list[Domains]:
+        """Per time ``0..t``: boxes of the position offsets and velocity cells reachable
+        in exactly that many steps (a box's velocity cells all move the box's positions)."""
+        ls = self._layers.setdefault((vx, vy), [((0, 0), (0, 0), (vx, vx), (vy, vy))])
+        while len(ls) <= t:
+            px, py, bx, by = ls[-1]
+            oxs = [self.offsets[j] for j in range(bx[0], bx[1] + 1)]
+            oys = [self.offsets[j] for j in range(by[0], by[1] + 1)]
+            npx = (px[0] + min(o[0] for o in oxs), px[1] + max(o[1] for o in oxs))
+            npy = (py[0] + min(o[0] for o in oys), py[1] + max(o[1] for o in oys))
+            xl, xh, yl, yh = self.nv, -self.nv, self.nv, -self.nv
+            for jx in range(bx[0], bx[1] + 1):
+                for jy in range(by[0], by[1] + 1):
+                    for a in self.actions:
+                        (sxl, sxh), (syl, syh) = self.vsucc[(jx, jy, a)]
+                        xl, xh = min(xl, sxl), max(xh, sxh)
+                        yl, yh = min(yl, syl), max(yh, syh)
+            ls.append((npx, npy, (xl, xh), (yl, yh)))
+        return ls
+
+    # ------------------------------------------------------------ BDD parts
+    def agent_parts(
+        self, ctx: SymbolicContext, names: Sequence[str], dom: Domains
+    ) -> list[BDDNode]:
+        """``T`` of one agent as three parts (``x``, ``y``, velocity) over the variables
+        ``names = (x, y, vx, vy, act)`` with value ranges ``dom``; a successor outside
+        the ranges is clamped to the nearest value (only states outside the k-step
+        region, whose successors no shield reads, have such successors)."""
+        x, y, vx, vy, act = names
+        parts = []
+        for p, v, (plo, phi), (vlo, vhi) in ((x, vx, dom[0], dom[2]), (y, vy, dom[1], dom[3])):
+            by_offset: dict[Range, list[int]] = {}
+            for j in range(vlo, vhi + 1):
+                by_offset.setdefault(self.offsets[j], []).append(j)
+            u = ctx.bdd.false
+            for (olo, ohi), js in by_offset.items():
+                move = ctx.bdd.false
+                for c in range(plo, phi + 1):
+                    lo, hi = _clamp(c + olo, c + ohi, plo, phi)
+                    move |= ctx.eq(p, c) & value_range(ctx, p, lo, hi, primed=True)
+                u |= value_range_set(ctx, v, js) & move
+            parts.append(u)
+        (xlo, xhi), (ylo, yhi) = dom[2], dom[3]
+        by_target: dict[tuple[Range, Range], BDDNode] = {}
+        for jx in range(xlo, xhi + 1):
+            ex = ctx.eq(vx, jx)
+            for jy in range(ylo, yhi + 1):
+                exy = ex & ctx.eq(vy, jy)
+                for a in self.actions:
+                    (sxl, sxh), (syl, syh) = self.vsucc[(jx, jy, a)]
+                    key = (_clamp(sxl, sxh, xlo, xhi), _clamp(syl, syh, ylo, yhi))
+                    by_target[key] = by_target.get(key, ctx.bdd.false) | (exy & ctx.eq(act, a))
+        u = ctx.bdd.false
+        for ((a0, a1), (b0, b1)), src in by_target.items():
+            u |= (
+                src
+                & value_range(ctx, vx, a0, a1, primed=True)
+                & value_range(ctx, vy, b0, b1, primed=True)
+            )
+        parts.append(u)
+        return parts
+
+    def collision_bdd(
+        self,
+        ctx: SymbolicContext,
+        a: tuple[str, str],
+        b: tuple[str, str],
+        da: tuple[Range, Range],
+        db: tuple[Range, Range],
+    ) -> BDDNode:
+        """``collide`` of two agents with position variables ``a = (x, y)``, ``b`` (same
+        frame) and value ranges ``da``, ``db``: the staircase of :meth:`collide`."""
+        u = ctx.bdd.false
+        for n, b_max in enumerate(self.stair, start=1):
+            u |= _within(ctx, a[0], b[0], da[0], db[0], n) & _within(
+                ctx, a[1], b[1], da[1], db[1], b_max
+            )
+        return u
+
+
+def _clamp(lo: int, hi: int, dlo: int, dhi: int) -> Range:
+    lo, hi = max(lo, dlo), min(hi, dhi)
+    if lo > hi:  # entirely outside: the nearest edge
+        edge = dlo if hi < dlo else dhi
+        return (edge, edge)
+    return (lo, hi)
+
+
+def value_range(ctx: SymbolicContext, name: str, lo: int, hi: int, *, primed: bool = False):  # noqa: ANN201
+    """``lo <= name <= hi`` as a BDD (an integer variable)."""
+    v = ctx.vars[name]
+    dom = v.domain
+    assert isinstance(dom, IntRange)
+    lo, hi = max(lo, dom.lo), min(hi, dom.hi)
+    if lo > hi:
+        return ctx.bdd.false
+    bits = v.pbits if primed else v.bits
+    return _less_than(ctx, bits, hi - dom.lo + 1) & ~_less_than(ctx, bits, lo - dom.lo)
+
+
+def value_range_set(ctx: SymbolicContext, name: str, values: Sequence[int]):  # noqa: ANN201
+    """``name`` in ``values`` (runs of consecutive values as ranges)."""
+    u = ctx.bdd.false
+    vs = sorted(values)
+    start = prev = None
+    for v in [*vs, None]:
+        if v is not None and prev is not None and v == prev + 1:
+            prev = v
+            continue
+        if start is not None and prev is not None:
+            u |= value_range(ctx, name, start, prev)
+        start = prev = v
+    return u
+
+
+def _less_than(ctx: SymbolicContext, bits: Sequence[str], bound: int) -> BDDNode:
+    bdd = ctx.bdd
+    if bound <= 0:
+        return bdd.false
+    if bound >= 1 << len(bits):
+        return bdd.true
+    lt = bdd.false
+    for k in range(len(bits)):
+        x = bdd.var(bits[k])
+        lt = (~x | lt) if (bound >> k) & 1 else (~x & lt)
+    return lt
+
+
+def _within(ctx: SymbolicContext, p: str, q: str, dp: Range, dq: Range, n: int) -> BDDNode:
+    """``|p - q| <= n``."""
+    u = ctx.bdd.false
+    for c in range(dp[0], dp[1] + 1):
+        lo, hi = max(c - n, dq[0]), min(c + n, dq[1])
+        if lo <= hi:
+            u |= ctx.eq(p, c) & value_range(ctx, q, lo, hi)
+    return u
+
+
+# ---------------------------------------------------------------- shared explicit view
+
+
+class _Cells:
+    """The explicit and symbolic view shared by the global and the local abstraction:
+    agents ``0..n-1`` with value ranges ``doms`` and global names ``names(i)``."""
+
+    model: CellModel
+    doms: list[Domains]
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.doms)
+
+    def _group(self, group: Group | None) -> Group:
+        return tuple(range(self.n_agents)) if group is None else tuple(group)
+
+    def state_variables(self, agent: AgentId) -> list[VariableDecl]:
+        d = self.doms[agent]
+        return [
+            (f"x{agent}", IntRange(*d[0])),
+            (f"y{agent}", IntRange(*d[1])),
+            (f"vx{agent}", IntRange(*d[2])),
+            (f"vy{agent}", IntRange(*d[3])),
+        ]
+
+    def action_variable(self, agent: AgentId) -> VariableDecl:
+        return (f"act{agent}", IntRange(0, len(self.model.actions) - 1))
+
+    def actions(self, agent: AgentId) -> tuple[int, ...]:
+        return self.model.actions
+
+    def _agent_successors(self, i: int, s: tuple, a: int) -> list[tuple[int, int, int, int]]:
+        m = self.model
+        d = self.doms[i]
+        x, y, vx, vy = (int(v) for v in s)
+        ox, oy = m.offsets[vx], m.offsets[vy]
+        xs = _clamp(x + ox[0], x + ox[1], *d[0])
+        ys = _clamp(y + oy[0], y + oy[1], *d[1])
+        (sxl, sxh), (syl, syh) = m.vsucc[(vx, vy, a)]
+        vxs, vys = _clamp(sxl, sxh, *d[2]), _clamp(syl, syh, *d[3])
+        return list(
+            itertools.product(
+                range(xs[0], xs[1] + 1),
+                range(ys[0], ys[1] + 1),
+                range(vxs[0], vxs[1] + 1),
+                range(vys[0], vys[1] + 1),
+            )
+        )
+
+    def successors(
+        self, state: State, joint_action: JointAction, group: Group | None = None
+    ) -> set[State]:
+        g = self._group(group)
+        if len(state) != len(g) or len(joint_action) != len(g):
+            raise ShieldError(
+                f"state/joint action of length {len(state)}/{len(joint_action)} "
+                f"for a group of {len(g)} agents"
+            )
+        per = [
+            self._agent_successors(i, s, int(a))
+            for i, s, a in zip(g, state, joint_action, strict=True)
+        ]
+        return {tuple(c) for c in itertools.product(*per)}
+
+    def is_safe(self, state: State, group: Group | None = None) -> bool:
+        m = self.model
+        for s, t in itertools.combinations(state, 2):
+            if m.collide(int(s[0]) - int(t[0]), int(s[1]) - int(t[1])):
+                return False
+        return True
+
+    def is_safe_transition(
+        self,
+        state: State,
+        joint_action: JointAction,
+        next_state: State,
+        group: Group | None = None,
+    ) -> bool:
+        return True  # collisions are a state predicate
+
+    def propositions(self, group: Group | None = None) -> list[Proposition]:
+        g = self._group(group)
+        return ["collision"] + [f"collide{i}_{j}" for i, j in itertools.combinations(g, 2)]
+
+    def label(self, state: State, group: Group | None = None) -> frozenset[Proposition]:
+        g = self._group(group)
+        m = self.model
+        out = set()
+        for (i, s), (j, t) in itertools.combinations(zip(g, state, strict=True), 2):
+            if m.collide(int(s[0]) - int(t[0]), int(s[1]) - int(t[1])):
+                out |= {f"collide{i}_{j}", "collision"}
+        return frozenset(out)
+
+    def valuation(self, state: State, group: Group | None = None) -> Valuation:
+        out: dict[str, Value] = {}
+        for i, s in zip(self._group(group), state, strict=True):
+            out[f"x{i}"], out[f"y{i}"], out[f"vx{i}"], out[f"vy{i}"] = (int(v) for v in s)
+        return out
+
+    # ------------------------------------------------------------ symbolic view
+    def declare(self, ctx: SymbolicContext, group: Group | None = None) -> None:
+        """Declare the group's variables agent by agent (``x, y, vx, vy, act``)."""
+        declare_group(self, ctx, group)  # type: ignore[arg-type]
+
+    def transition_relation(
+        self, ctx: SymbolicContext, group: Group | None = None
+    ) -> list[BDDNode]:
+        """Three parts per agent (``x``, ``y``, velocity; :meth:`CellModel.agent_parts`)."""
+        self.declare(ctx, group)
+        parts = []
+        for i in self._group(group):
+            names = (f"x{i}", f"y{i}", f"vx{i}", f"vy{i}", f"act{i}")
+            parts += self.model.agent_parts(ctx, names, self.doms[i])
+        return parts
+
+    def _pair(self, ctx: SymbolicContext, i: int, j: int) -> BDDNode:
+        di, dj = self.doms[i], self.doms[j]
+        return self.model.collision_bdd(
+            ctx, (f"x{i}", f"y{i}"), (f"x{j}", f"y{j}"), (di[0], di[1]), (dj[0], dj[1])
+        )
+
+    def safe_states(self, ctx: SymbolicContext, group: Group | None = None) -> StateBDD:
+        """No two agents of the group may collide (the staircase, pair by pair)."""
+        g = self._group(group)
+        self.declare(ctx, g)
+        u = ctx.invariant([n for i in g for n, _ in self.state_variables(i)])
+        for i, j in itertools.combinations(g, 2):
+            u &= ~self._pair(ctx, i, j)
+        return u
+
+    def safe_transitions(self, ctx: SymbolicContext, group: Group | None = None) -> list[BDDNode]:
+        return []
+
+    def proposition(
+        self, ctx: SymbolicContext, name: Proposition, group: Group | None = None
+    ) -> StateBDD:
+        """``collision`` or ``collide{i}_{j}`` as a BDD.
+
+        Raises:
+            ShieldError: an unknown proposition, or one about agents outside the group.
+        """
+        g = self._group(group)
+        if name not in self.propositions(g):
+            raise ShieldError(
+                f"unknown proposition {name!r} for group {g}: "
+                f"expected one of {', '.join(self.propositions(g))}"
+            )
+        self.declare(ctx, g)
+        if name == "collision":
+            u = ctx.bdd.false
+            for i, j in itertools.combinations(g, 2):
+                u |= self._pair(ctx, i, j)
+            return u
+        a, b = name[len("collide") :].split("_")
+        return self._pair(ctx, int(a), int(b))
+
+
+# ---------------------------------------------------------------- the global abstraction
+
+
+class ParticleAbstraction(_Cells):
+    """N identical mpe2 agents as a finite abstraction (module docstring).
+
+    Implements :class:`~mbds_formal.envs.abstraction.LocalizableAbstraction`.
+
+    Args:
+        physics: the world's constants (:meth:`ParticlePhysics.from_world`).
+        n_agents: number of agents (>= 1).
+        position_resolution, velocity_resolution: cell sides in world units (per second
+            for velocities).
+        clearance: extra distance the collision predicate keeps (world units).
+        extent: the global frame's half width (world units): positions outside
+            ``[-extent, extent)`` have no global abstract state.
+        brake: whether action 5 is the brake (else 5 actions).
+
+    Raises:
+        ShieldError: ``n_agents < 1``, an impossible resolution, or a bad extent.
+    """
+
+    def __init__(
+        self,
+        physics: ParticlePhysics,
+        n_agents: int,
+        *,
+        position_resolution: float = 0.05,
+        velocity_resolution: float = 0.25,
+        clearance: float = 0.01,
+        extent: float = 8.0,
+        brake: bool = True,
+    ) -> None:
+        if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 1:
+            raise ShieldError(f"a particle world needs at least one agent, not {n_agents!r}")
+        self.model = CellModel(
+            physics,
+            position_resolution=position_resolution,
+            velocity_resolution=velocity_resolution,
+            clearance=clearance,
+            brake=brake,
+        )
+        if not (isinstance(extent, (int, float)) and math.isfinite(extent) and extent > 0):
+            raise ShieldError(f"extent must be a positive number of world units, not {extent!r}")
+        self.cells = math.ceil(extent / self.model.hp)
+        if self.cells > _MAX_CELLS:
+            raise ShieldError(
+                f"extent {extent} at position_resolution {self.model.hp} needs {self.cells} "
+                f"cells per axis (at most {_MAX_CELLS}): use a coarser resolution"
+            )
+        self.physics = physics
+        self.extent = float(extent)
+        n = self.model.nv
+        d: Domains = (
+            (-self.cells, self.cells - 1),
+            (-self.cells, self.cells - 1),
+            (-n, n),
+            (-n, n),
+        )
+        self.doms = [d] * n_agents
+        self._localizers: dict[int, ParticleLocalizer] = {}
+
+    def spec_params(self) -> dict[str, int]:
+        """The integer parameters of ``specs/mpe/*.ltl`` for this abstraction."""
+        return {
+            "N": self.n_agents,
+            "CELLS": self.cells,
+            "VCELLS": self.model.nv,
+            "Q2": self.model.q2,
+            "C": self.model.c,
+        }
+
+    def abstract(self, concrete: object) -> State:
+        """``(positions, velocities)`` (two ``(N, 2)`` arrays, world units) as an abstract state.
+
+        Raises:
+            ShieldError: wrong shapes, a position outside the frame, or a speed above the
+                abstraction's velocity cells.
+        """
+        try:
+            pair: tuple = tuple(concrete)  # type: ignore[arg-type]
+            pos = np.asarray(pair[0], dtype=np.float64)
+            vel = np.asarray(pair[1], dtype=np.float64)
+        except (TypeError, ValueError, IndexError):
+            raise ShieldError("a concrete particle state is (positions, velocities)") from None
+        if pos.shape != (self.n_agents, 2) or vel.shape != (self.n_agents, 2):
+            raise ShieldError(
+                f"expected positions and velocities of shape ({self.n_agents}, 2), got "
+                f"{pos.shape} and {vel.shape}"
+            )
+        m = self.model
+        out = []
+        for i in range(self.n_agents):
+            x, y = m.position_cell(pos[i, 0]), m.position_cell(pos[i, 1])
+            vx, vy = m.velocity_cell(vel[i, 0]), m.velocity_cell(vel[i, 1])
+            if not (-self.cells <= x < self.cells and -self.cells <= y < self.cells):
+                raise ShieldError(
+                    f"agent {i} at ({pos[i, 0]:.3f}, {pos[i, 1]:.3f}) left the frame "
+                    f"[-{self.extent}, {self.extent})^2: build the abstraction with a larger extent"
+                )
+            if max(abs(vx), abs(vy)) > m.nv:
+                raise ShieldError(
+                    f"agent {i} moves at ({vel[i, 0]:.3f}, {vel[i, 1]:.3f}), beyond the "
+                    f"velocity cells (|v| <= {m.nv * m.hv:.3f} per axis)"
+                )
+            out.append((x, y, vx, vy))
+        return tuple(out)
+
+    # ------------------------------------------------------------ localization
+    min_cluster_radius = 2
+    """Radius 2 = one step each: agents of different groups cannot collide in one step."""
+
+    def _boxes(self, state: State, t: int) -> np.ndarray:
+        rows = []
+        m = self.model
+        for s in state:
+            x, y, vx, vy = (int(v) for v in s)
+            (xl, xh), (yl, yh), _, _ = m.reach(vx, vy, t)
+            rows.append((x + xl, x + xh, y + yl, y + yh))
+        return np.array(rows, dtype=np.int64).reshape(len(rows), 4)
+
+    def cluster(self, state: State, radius: int) -> list[Group]:
+        """Connected components of "the cells the two agents reach within ``ceil(radius/2)``
+        steps may collide" (``radius = 2k``: their k-step reachable sets can touch)."""
+        t = max(1, math.ceil(radius / 2))
+        b = self._boxes(tuple(state), t)
+        n = len(b)
+        gx = np.maximum(0, np.maximum(b[None, :, 0] - b[:, None, 1], b[:, None, 0] - b[None, :, 1]))
+        gy = np.maximum(0, np.maximum(b[None, :, 2] - b[:, None, 3], b[:, None, 2] - b[None, :, 3]))
+        mx, my = np.maximum(gx - 1, 0), np.maximum(gy - 1, 0)
+        near = mx * mx + my * my < self.model.q2
+        parent = list(range(n))
+
+        def find(a: int) -> int:
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            return a
+
+        for i, j in zip(*np.nonzero(np.triu(near, 1)), strict=True):
+            ri, rj = find(int(i)), find(int(j))
+            if ri != rj:
+                parent[max(ri, rj)] = min(ri, rj)
+        comps: dict[int, list[int]] = {}
+        for i in range(n):
+            comps.setdefault(find(i), []).append(i)
+        return sorted(tuple(g) for g in comps.values())
+
+    def local_view(self, group: Group, state: State, k: int) -> ParticleLocalView:
+        """The group's game over what it reaches within ``k`` steps (module docstring)."""
+        loc = self._localizers.get(k)
+        if loc is None:
+            loc = self._localizers[k] = ParticleLocalizer(self, k)
+        return loc.view(tuple(group), tuple(state))
+
+
+# ---------------------------------------------------------------- local views
+
+
+class LocalParticleAbstraction(_Cells):
+    """Agents ``0..m-1`` of a group, with value ranges ``doms`` in a frame whose origin is
+    the global cell ``origin`` (velocities are absolute). Implements
+    :class:`~mbds_formal.envs.abstraction.FiniteAbstraction` and compiles spec atoms over
+    the global variables (:meth:`compile_atom`).
+
+    Args:
+        model: the cell tables.
+        doms: per agent, the ranges of ``x, y`` (relative to ``origin``) and ``vx, vy``.
+        globals_: ``(global agent ids, origin cell (x, y))``.
+    """
+
+    def __init__(
+        self, model: CellModel, doms: Sequence[Domains], globals_: tuple[Group, tuple[int, int]]
+    ) -> None:
+        self.model = model
+        self.doms = list(doms)
+        self.globals = globals_
+
+    def abstract(self, concrete: object) -> State:
+        """A state already in local values, checked against the ranges."""
+        state = tuple(tuple(int(v) for v in s) for s in concrete)  # type: ignore[attr-defined]
+        for i, s in enumerate(state):
+            if not all(lo <= v <= hi for v, (lo, hi) in zip(s, self.doms[i], strict=True)):
+                raise ShieldError(f"local state {s} of agent {i} outside its ranges {self.doms[i]}")
+        return state
+
+    def compile_atom(
+        self, ctx: SymbolicContext, atom: Formula, group: Group | None = None, *, primed: bool
+    ) -> BDDNode:
+        """A spec atom over global variables (``x{g}``: agent ``g``'s global cell) as a BDD
+        over the local ones: evaluated on every combination of the values of the local
+        variables it mentions.
+
+        Raises:
+            ShieldError: the atom mentions an agent outside the group.
+        """
+        ids, (ox, oy) = self.globals
+        local_of = {g: n for n, g in enumerate(ids)}
+        names = sorted(variables_of(atom))
+        cols = []
+        for v in names:
+            kind = v.rstrip("0123456789")
+            num = v[len(kind) :]
+            if kind not in ("x", "y", "vx", "vy") or not num or int(num) not in local_of:
+                raise ShieldError(f"atom over {v}, not a variable of group {ids}")
+            n = local_of[int(num)]
+            axis = ("x", "y", "vx", "vy").index(kind)
+            lo, hi = self.doms[n][axis]
+            shift = (ox, oy, 0, 0)[axis]
+            cols.append((f"{kind}{n}", [(c, c + shift) for c in range(lo, hi + 1)]))
+        self.declare(ctx, group)
+        u = ctx.bdd.false
+        for combo in itertools.product(*(vals for _, vals in cols)):
+            val: dict[str, Value] = {v: g for v, (_loc, g) in zip(names, combo, strict=True)}
+            if eval_formula(atom, val):
+                cube = ctx.bdd.true
+                for (lname, _), (loc, _g) in zip(cols, combo, strict=True):
+                    cube &= ctx.eq(lname, loc, primed=primed)
+                u |= cube
+        return u
+
+
+@dataclass(frozen=True, eq=False)
+class ParticleLocalView:
+    """One group's local abstraction, anchored at the group's cells.
+
+    Attributes:
+        abstraction: the :class:`LocalParticleAbstraction` (agents ``0..m-1`` = the group).
+        key: what the local game depends on: ``k`` and, per agent, its cell relative to
+            the first agent's and its velocity cells.
+        position: the origin (the first agent's global cell).
+        anchor: the local state of the group's state.
+        query_vars: every local state variable (a global state fixes them all).
+        memory_estimate: bytes for the group game's BDD manager.
+    """
+
+    abstraction: LocalParticleAbstraction
+    key: tuple
+    position: tuple[int, int]
+    anchor: State
+    query_vars: tuple[str, ...]
+    memory_estimate: int
+    _seen: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def to_local(self, state: State) -> tuple[int, ...] | None:
+        """The local values (in :attr:`query_vars` order) of a global group state, or
+        ``None`` if an agent is outside its ranges."""
+        hit = self._seen.get(state, False)
+        if hit is not False:
+            return hit
+        ox, oy = self.position
+        out: list[int] = []
+        local: tuple[int, ...] | None = None
+        for s, d in zip(state, self.abstraction.doms, strict=True):
+            vals = (int(s[0]) - ox, int(s[1]) - oy, int(s[2]), int(s[3]))
+            if not all(lo <= v <= hi for v, (lo, hi) in zip(vals, d, strict=True)):
+                break
+            out += vals
+        else:
+            local = tuple(out)
+        if len(self._seen) >= 4096:
+            self._seen.clear()
+        self._seen[state] = local
+        return local
+
+
+class ParticleLocalizer:
+    """Builds the :class:`ParticleLocalView` of groups for look-ahead ``k`` (cached)."""
+
+    def __init__(self, base: ParticleAbstraction, k: int) -> None:
+        self.base: ParticleAbstraction = weakref.proxy(base)
+        self.model = base.model
+        self.k = k
+        self._views: dict[tuple[Group, State], ParticleLocalView] = {}
+
+    def view(self, group: Group, state: State) -> ParticleLocalView:
+        hit = self._views.get((group, state))
+        if hit is not None:
+            return hit
+        m = self.model
+        ox, oy = int(state[0][0]), int(state[0][1])
+        doms: list[Domains] = []
+        rel = []
+        for s in state:
+            x, y, vx, vy = int(s[0]) - ox, int(s[1]) - oy, int(s[2]), int(s[3])
+            (xl, xh), (yl, yh), vxr, vyr = m.reach(vx, vy, self.k)
+            doms.append(((x + xl, x + xh), (y + yl, y + yh), vxr, vyr))
+            rel.append((x, y, vx, vy))
+        local = LocalParticleAbstraction(m, doms, (group, (ox, oy)))
+        anchor = tuple(rel)
+        qv = tuple(n for i in range(len(group)) for n, _ in local.state_variables(i))
+        memory = _MEMORY_BY_SIZE[min(len(group), len(_MEMORY_BY_SIZE)) - 1]
+        view = ParticleLocalView(local, (self.k, anchor), (ox, oy), anchor, qv, memory)
+        if len(self._views) >= 1 << 14:
+            self._views.clear()
+        self._views[(group, state)] = view
+        return view
