@@ -28,11 +28,3 @@ def shared_data() -> Path:
     """``$MBDS_SHARED/data`` or ``../shared/data`` beside the checkout."""
     base = Path(os.environ.get("MBDS_SHARED", REPO.parent / "shared"))
     return base / "data"
-
-
-@pytest.fixture(scope="session")
-def shared_data_dir() -> Path:
-    d = shared_data()
-    if not d.is_dir():
-        pytest.skip(f"reference data not found at {d} (set MBDS_SHARED)")
-    return d

@@ -98,8 +98,8 @@ def _rebuild(
                 queue.append(cd)
     # sink last
     if bad_class in seen:
-        order.remove(bad_class)  # type: ignore[arg-type]
-        order.append(bad_class)  # type: ignore[arg-type]
+        order.remove(bad_class)
+        order.append(bad_class)
     for i, c in enumerate(order):
         number[c] = i
     edges: list[list[Edge]] = []

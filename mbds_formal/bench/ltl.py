@@ -23,6 +23,7 @@ from typing import Any
 
 from mbds_formal.automata import translate
 from mbds_formal.automata.progression import unfold_safety
+from mbds_formal.errors import BackendError
 from mbds_formal.ltl.ast import (
     AP,
     BinOp,
@@ -87,14 +88,15 @@ def _mona_run(parser: Any, text: str) -> tuple[int, float]:
     return (n - 1 if n > 1 else 1), dt
 
 
-def _mona_ready() -> bool:
+def mona_missing() -> str | None:
+    """What is missing for the ltlf2dfa + MONA column (``None``: both are there)."""
     if shutil.which("mona") is None:
-        return False
+        return "the mona binary is not on PATH (Debian: apt-get install mona)"
     try:
         import ltlf2dfa  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    except ImportError as e:
+        return f"ltlf2dfa does not import ({e}; pip install ltlf2dfa)"
+    return None
 
 
 def run_ltl_bench(
@@ -109,16 +111,25 @@ def run_ltl_bench(
 
     Args:
         formulas: ``(name, formula)`` pairs (safety formulas).
-        mona: also run ltlf2dfa + MONA (skipped when either is missing; the
-            MONA columns are then ``None``).
+        mona: also run ltlf2dfa + MONA (``False``: the MONA columns are ``None``).
         repeats: runs of our translation (the median is reported).
         mona_repeats: runs of ltlf2dfa + MONA (one run only when it takes more than ``slow`` s).
+
+    Raises:
+        BackendError: ``mona`` and ltlf2dfa or the mona binary is missing (named).
 
     Returns:
         One dict per formula: ``name, atoms, states, edges, ms, mona_states,
         mona_ms, speedup, same_size``.
     """
-    use_mona = mona and _mona_ready()
+    if mona:
+        why = mona_missing()
+        if why is not None:
+            raise BackendError(
+                f"the ltlf2dfa + MONA column cannot run: {why}; install it, or leave the "
+                "column out (mona=False, mbds bench ltl --no-mona)"
+            )
+    use_mona = mona
     parser = None
     if use_mona:
         from ltlf2dfa.parser.ltlf import LTLfParser

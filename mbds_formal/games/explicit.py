@@ -93,7 +93,7 @@ def _term(t: Term, cur: Valuation, nxt: Valuation, primed: bool) -> Value:
         a, b = _term(t.lhs, cur, nxt, primed), _term(t.rhs, cur, nxt, primed)
         return a + b if t.op == "+" else a - b  # type: ignore[operator]
     if isinstance(t, UnOp) and t.op == "X":
-        return _term(t.arg, cur, nxt, True)  # type: ignore[arg-type]
+        return _term(t.arg, cur, nxt, True)
     raise GameError(f"not a term: {t!r}")
 
 

@@ -76,7 +76,7 @@ class Pos:
 
 
 def _pos() -> Pos | None:
-    return field(default=None, compare=False, hash=False, repr=False)  # type: ignore[return-value]
+    return field(default=None, compare=False, hash=False, repr=False)
 
 
 _KEYS: dict[type, tuple[str, ...]] = {}
@@ -388,6 +388,6 @@ def fold(
         del vals[len(vals) - n :]
         r = combine(node, args)
         if memo is not None:
-            memo[node if key is None else key(node)] = r  # type: ignore[index]
+            memo[node if key is None else key(node)] = r
         vals.append(r)
     return vals[-1]

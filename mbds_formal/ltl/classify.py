@@ -89,10 +89,10 @@ def _nnf_combine(item: _Item, args: list[Formula]) -> Formula:
         if f.op in ("X", "X[!]"):
             return UnOp("X" if neg else f.op, args[0], pos=p)
         uop = f.op if not neg else ("G" if f.op == "F" else "F")
-        return UnOp(uop, args[0], pos=p)  # type: ignore[arg-type]
+        return UnOp(uop, args[0], pos=p)
     if isinstance(f, Bounded):
         bop = f.op if not neg or f.op == "X" else ("G" if f.op == "F" else "F")
-        return Bounded(bop, f.lo, f.hi, args[0], pos=p)  # type: ignore[arg-type]
+        return Bounded(bop, f.lo, f.hi, args[0], pos=p)
     assert isinstance(f, BinOp), f
     op = f.op
     if op == "->":

@@ -332,7 +332,7 @@ class Templates:
         t = self.p.peek()
         if t.kind == "ident" and t.value in self.p.scope.lists and self.p.peek(1).value != "[":
             self.p.next()
-            return list(self.p.scope.lists[t.value])  # type: ignore[index]
+            return list(self.p.scope.lists[t.value])
         lo = self.p.constant("a range bound")
         if not self.p.at(".."):
             raise self.p.err(

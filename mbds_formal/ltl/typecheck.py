@@ -146,7 +146,7 @@ class TypeChecker:
         if op in ("=", "!="):
             for x, y in ((a, b), (b, a)):
                 if isinstance(y, Int) and not isinstance(x, Int):
-                    lo, hi = self.term_type(x)[1:]  # type: ignore[misc]
+                    lo, hi = self.term_type(x)[1:]
                     if not lo <= y.value <= hi:
                         what = (
                             f"the domain of {x.name} ({lo}..{hi})"

@@ -208,7 +208,7 @@ class RuntimeMonitor:
         real = tuple(next_state)
         if real in predicted:
             return real, []
-        return real, sorted(predicted)  # type: ignore[type-var]
+        return real, sorted(predicted)
 
     def step(
         self, state: State, executed: JointAction, next_state: State | None = None

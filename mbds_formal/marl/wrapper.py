@@ -92,17 +92,17 @@ class _Delegating(BaseParallelWrapper[str, Any, int]):
     """A parallel wrapper whose agents and metadata are the wrapped environment's."""
 
     @property
-    def possible_agents(self) -> list[str]:  # type: ignore[override]
+    def possible_agents(self) -> list[str]:
         """The wrapped environment's agents, in the abstraction's order."""
         return list(self.env.possible_agents)
 
     @property
-    def agents(self) -> list[str]:  # type: ignore[override]
+    def agents(self) -> list[str]:
         """The wrapped environment's live agents."""
         return list(self.env.agents)
 
     @property
-    def metadata(self) -> dict[str, Any]:  # type: ignore[override]
+    def metadata(self) -> dict[str, Any]:
         """The wrapped environment's metadata."""
         return dict(getattr(self.env, "metadata", {}))
 

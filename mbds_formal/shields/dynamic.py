@@ -132,7 +132,7 @@ class ObligationWatch:
                 nxt = []
                 for x in frontier:
                     for a in ab.actions(agent):
-                        for s in ab.successors((x,), (a,), (agent,)):  # type: ignore[arg-type]
+                        for s in ab.successors((x,), (a,), (agent,)):
                             if s[0] not in seen:
                                 seen.add(s[0])
                                 nxt.append(s[0])

@@ -179,7 +179,7 @@ def new_manager(
     if backend == "cudd":
         bdd.configure(max_growth=SIFT_MAX_GROWTH)
     bdd.configure(reordering=reordering)
-    return bdd  # type: ignore[no-any-return]
+    return bdd
 
 
 # ------------------------------------------------------------ backend-specific ops

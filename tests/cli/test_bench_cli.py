@@ -47,3 +47,20 @@ def test_shield_bench_reports_every_row_as_it_completes():
     rows = sum(len(v) for v in res.values())
     assert len(seen) == rows == 6 and {t for _, t in seen} == {6}
     assert [t for t, _ in seen] == ["query", "recompute", "recompute", *["scaling"] * 3]
+
+
+def test_bench_ltl_says_what_is_missing_for_the_mona_column(monkeypatch):
+    """No silent fallback: asked for the MONA column without MONA, the bench says so."""
+    import shutil
+
+    import pytest
+
+    from mbds_formal.bench import ltl as bench_ltl
+    from mbds_formal.errors import BackendError
+    from mbds_formal.ltl.parser import parse_formula
+
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(BackendError, match="mona binary is not on PATH.*--no-mona"):
+        bench_ltl.run_ltl_bench([("g", parse_formula("G a"))], mona=True)
+    rows = bench_ltl.run_ltl_bench([("g", parse_formula("G a"))], mona=False, repeats=1)
+    assert rows[0]["mona_states"] is None

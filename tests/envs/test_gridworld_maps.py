@@ -1,4 +1,5 @@
-"""The project's map files against the shared reference copies, and map parse errors."""
+"""The project's map files against the published maps (and the workspace's reference copies
+where they are there), and map parse errors."""
 
 from __future__ import annotations
 
@@ -8,40 +9,45 @@ import pytest
 
 from mbds_formal.envs.gridworld_maps import BUILTIN_MAPS, load_map, parse_map
 from mbds_formal.errors import FormatError
+from tests.conftest import shared_data
 
-EXPECTED = {  # size and free-cell counts from the reference README
-    "ISR": (10, 9, 43),
-    "MIT": (7, 17, 59),
-    "Pentagon": (9, 11, 52),
-    "SUNY": (10, 23, 74),
+EXPECTED = {  # size, free cells, starts and goals of the reference README (Melo & Veloso)
+    "ISR": ((10, 9, 43), "(7,0) (6,3) (7,4) (6,1)", "(6,3) (7,0) (6,1) (9,3)"),
+    "MIT": ((7, 17, 59), "(3,0) (3,16) (6,6) (0,12)", "(3,16) (3,0) (0,12) (6,6)"),
+    "Pentagon": ((9, 11, 52), "(3,7) (4,10) (6,5) (3,5)", "(4,10) (3,7) (3,5) (6,5)"),
+    # SUNY's published start (7,14) of agent 3 is an obstacle: the nearest free cell
+    "SUNY": ((10, 23, 74), "(3,22) (8,17) (5,19) (7,15)", "(8,17) (3,22) (6,11) (5,19)"),
 }
 
 
-@pytest.mark.parametrize("name", BUILTIN_MAPS)
-def test_builtin_map_matches_shared_copy(name, shared_data_dir):
-    m = load_map(name)
-    rows = [
-        line.split()
-        for line in (shared_data_dir / "gridworld" / f"{name}.txt").read_text().splitlines()
-        if line.strip()
-    ]
-    assert (m.rows, m.cols) == (len(rows), len(rows[0]))
-    ref = {(r, c) for r, row in enumerate(rows) for c, v in enumerate(row) if v == "1"}
-    assert m.obstacles == ref
-    assert (m.rows, m.cols, len(m.free_cells)) == EXPECTED[name]
+def _cells(text: str) -> list[tuple[int, int]]:
+    return [(int(r), int(c)) for r, c in re.findall(r"\((\d+),(\d+)\)", text)]
 
 
 @pytest.mark.parametrize("name", BUILTIN_MAPS)
-def test_builtin_starts_goals_match_readme(name, shared_data_dir):
-    readme = (shared_data_dir / "gridworld" / "README.md").read_text()
-    row = next(line for line in readme.splitlines() if line.startswith(f"| {name} |"))
-    cells = [tuple(map(int, t)) for t in re.findall(r"\((\d+),(\d+)\)", row)]
-    starts, goals = cells[:4], cells[4:]
-    if name == "SUNY":  # the README documents the replacement of the obstacle start
-        starts[3] = (7, 15)
+def test_builtin_map_is_the_published_one(name):
+    """Size, free cells, starts and goals as published; where the workspace's reference
+    copy is there (``../shared/data/gridworld``, absent in a user's clone), the obstacle
+    grid and its README are compared with it too."""
     m = load_map(name)
-    assert list(m.starts) == starts and list(m.goals) == goals
+    size, starts, goals = EXPECTED[name]
+    assert (m.rows, m.cols, len(m.free_cells)) == size
+    assert list(m.starts) == _cells(starts) and list(m.goals) == _cells(goals)
     assert all(m.is_free(c) for c in (*m.starts, *m.goals))
+    ref = shared_data() / "gridworld"
+    if not ref.is_dir():
+        return
+    rows = [line.split() for line in (ref / f"{name}.txt").read_text().splitlines() if line.strip()]
+    assert (m.rows, m.cols) == (len(rows), len(rows[0]))
+    assert m.obstacles == {
+        (r, c) for r, row in enumerate(rows) for c, v in enumerate(row) if v == "1"
+    }
+    readme = (ref / "README.md").read_text()
+    row = next(line for line in readme.splitlines() if line.startswith(f"| {name} |"))
+    published = _cells(row)
+    if name == "SUNY":  # the README documents the replacement of the obstacle start
+        published[3] = (7, 15)
+    assert published == _cells(starts) + _cells(goals)
 
 
 def test_round_trip():

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
+from pathlib import Path
+
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -19,10 +23,9 @@ from .conftest import corpus_dir, shared_gr1_dir
 CORPUS = sorted(corpus_dir().glob("*.slugsin"))
 SMALL = ["jcss12_2", "genbuf_5", "synt15_5"]
 
-needs_corpus = pytest.mark.skipif(not CORPUS, reason="solvers/corpus is empty")
+assert CORPUS, "solvers/corpus holds no instances"  # never a skip for want of the corpus
 
 
-@needs_corpus
 @pytest.mark.parametrize("path", CORPUS, ids=lambda p: p.stem)
 def test_corpus_parses(path):
     game = read_slugsin(path)
@@ -30,7 +33,6 @@ def test_corpus_parses(path):
     assert game.sys_justice
 
 
-@needs_corpus
 @pytest.mark.parametrize(
     "name, backend",
     [(n, "cudd") for n in SMALL]
@@ -145,12 +147,19 @@ def test_manifest_lists_the_corpus():
 
 
 def test_corpus_is_the_reference_copy():
-    """Where the workspace's reference copy exists, the in-repo corpus is byte for byte it."""
-    ref = shared_gr1_dir()
-    if not ref.is_dir():
-        pytest.skip("no reference copy to compare with (a user's clone)")
+    """Every in-repo instance has the SHA-256 its manifest records (that of the published
+    file); where the workspace's reference copy exists, the files are also compared byte
+    for byte with it."""
+    manifest = json.loads(
+        (Path(__file__).resolve().parents[2] / "solvers" / "gr1_corpus.json").read_text()
+    )
     for p in CORPUS:
-        assert p.read_bytes() == (ref / p.name).read_bytes(), p.name
+        digest = hashlib.sha256(p.read_bytes()).hexdigest()
+        assert digest == manifest["instances"][p.stem]["sha256"], p.name
+    ref = shared_gr1_dir()
+    if ref.is_dir():  # an extra cross-check in the workspace; a user's clone has no copy
+        for p in CORPUS:
+            assert p.read_bytes() == (ref / p.name).read_bytes(), p.name
 
 
 def test_goal_names_say_where_goals_were_written():
