@@ -11,7 +11,11 @@ automaton is ``complete``). Guards are irredundant sums of cubes
 Input (:func:`read_hoa`) accepts deterministic automata whose acceptance is
 trivially all-accepting (``Acceptance: 0 t``, or any condition satisfied by the
 one set of marks carried by every state and edge), with explicit, state-based
-or implicit labels, aliases ``@name``, and ``controllable-AP:``. Missing edges
+or implicit labels, aliases ``@name``, and ``controllable-AP:``, in ``HOA: v1`` or
+``v1.1``. As the format says, comments nest, headers that start in lowercase
+(dotted ones such as ``spot.highlight.edges:`` too) are ignored when unknown, a
+file without ``Start:`` has the empty language, and a ``Start:`` repeated with the
+same state is one initial state. Missing edges
 mean rejection: the automaton is completed with an explicit sink and pruned
 (:func:`~.minimize.prune`), not minimised.
 """
@@ -99,18 +103,38 @@ class _Tok:
     col: int
 
 
+# Header names and identifiers may contain dots: Spot writes ``HOA: v1.1`` and
+# tool-specific headers such as ``spot.highlight.edges:``.
 _TOKEN = re.compile(
     r"""(?P<ws>\s+)
-      |(?P<comment>/\*(?:.|\n)*?\*/)
       |(?P<BODY>--BODY--)|(?P<END>--END--)|(?P<ABORT>--ABORT--)
-      |(?P<HDR>[A-Za-z_][A-Za-z0-9_-]*:)
+      |(?P<HDR>[A-Za-z_][A-Za-z0-9_.-]*:)
       |(?P<INT>\d+)
       |(?P<STR>"(?:[^"\\]|\\.)*")
-      |(?P<ALIAS>@[A-Za-z0-9_-]+)
-      |(?P<ID>[A-Za-z_][A-Za-z0-9_-]*)
+      |(?P<ALIAS>@[A-Za-z0-9_.-]+)
+      |(?P<ID>[A-Za-z_][A-Za-z0-9_.-]*)
       |(?P<PUNCT>[\[\]{}()!&|])""",
     re.VERBOSE,
 )
+
+VERSIONS = ("v1", "v1.1")
+"""The HOA versions read (Spot writes ``v1.1`` when it uses its features)."""
+
+
+def _comment_end(text: str, pos: int) -> int:
+    """The end of the comment opening at ``pos``; comments nest (``/* a /* b */ c */``),
+    as the HOA format says. -1 when it is not closed."""
+    depth, i = 0, pos
+    while True:
+        op, cl = text.find("/*", i), text.find("*/", i)
+        if cl < 0:
+            return -1
+        if 0 <= op < cl:
+            depth, i = depth + 1, op + 2
+        else:
+            depth, i = depth - 1, cl + 2
+            if depth == 0:
+                return i
 
 
 def _tokenize(text: str, file: str) -> list[_Tok]:
@@ -118,8 +142,24 @@ def _tokenize(text: str, file: str) -> list[_Tok]:
     pos = 0
     line, line_start = 1, 0
     while pos < len(text):
-        m = _TOKEN.match(text, pos)
         col = pos - line_start + 1
+        if text.startswith("/*", pos):
+            end = _comment_end(text, pos)
+            if end < 0:
+                raise FormatError(
+                    "unterminated comment: '/*' has no matching '*/' (comments nest)",
+                    file=file,
+                    line=line,
+                    column=col,
+                    source=text.splitlines()[line - 1],
+                )
+            chunk = text[pos:end]
+            if "\n" in chunk:
+                line += chunk.count("\n")
+                line_start = pos + chunk.rindex("\n") + 1
+            pos = end
+            continue
+        m = _TOKEN.match(text, pos)
         if m is None:
             raise FormatError(
                 f"unexpected character {text[pos]!r} in HOA",
@@ -130,7 +170,7 @@ def _tokenize(text: str, file: str) -> list[_Tok]:
             )
         kind = m.lastgroup
         assert kind is not None
-        if kind not in ("ws", "comment"):
+        if kind != "ws":
             toks.append(_Tok(kind, m.group(), line, col))
         chunk = m.group()
         nl = chunk.count("\n")
@@ -289,10 +329,13 @@ class _Reader:
         if t.kind != "HDR" or t.text != "HOA:":
             raise self.error("not an HOA file: it must start with 'HOA: v1'", t)
         v = self.expect("ID")
-        if v.text != "v1":
-            raise self.error(f"unsupported HOA version {v.text!r}; only v1 is read", v)
+        if v.text not in VERSIONS:
+            raise self.error(
+                f"unsupported HOA version {v.text!r}; only {' and '.join(VERSIONS)} are read", v
+            )
         num_states: int | None = None
         start: int | None = None
+        start_tok: _Tok | None = None
         aps: list[str] | None = None
         alias_src: list[tuple[str, int]] = []
         acc: object = True
@@ -311,9 +354,15 @@ class _Reader:
             if key == "States":
                 num_states = self.integer()
             elif key == "Start":
-                if start is not None:
-                    raise self.error("several Start: lines: the automaton is not deterministic", h)
-                start = self.integer()
+                s_tok = self.peek()
+                k = self.integer()
+                if start is not None and k != start:
+                    raise self.error(
+                        f"Start: {k} after Start: {start}: several initial states, "
+                        "the automaton is not deterministic",
+                        s_tok,
+                    )
+                start, start_tok = k, s_tok  # the same state twice is one initial state
                 if self.peek().kind == "PUNCT" and self.peek().text == "&":
                     raise self.error(
                         "a conjunction of initial states (alternating automaton) is not supported"
@@ -356,8 +405,6 @@ class _Reader:
         self.next()
         if aps is None:
             aps = []
-        if start is None:
-            raise self.error("missing Start: (an automaton without initial state)")
         # body
         edges: dict[int, list[tuple[BDDNode, int, frozenset[int], _Tok]]] = {}
         marks_seen: set[frozenset[int]] = set()
@@ -417,10 +464,19 @@ class _Reader:
         n = (
             num_states
             if num_states is not None
-            else (max([start, *edges, *(d for es in edges.values() for _, d, _, _ in es)]) + 1)
+            else (
+                max(
+                    [
+                        -1 if start is None else start,
+                        *edges,
+                        *(d for es in edges.values() for _, d, _, _ in es),
+                    ]
+                )
+                + 1
+            )
         )
-        if not 0 <= start < n:
-            raise self.error(f"Start: {start} is not a state (States: {n})")
+        if start is not None and not 0 <= start < n:
+            raise self.error(f"Start: {start} is not a state (States: {n})", start_tok)
         rejecting_sinks: set[int] = set()
         for s, es in edges.items():
             if not 0 <= s < n:
@@ -465,7 +521,7 @@ class _Reader:
     def _build(
         self,
         n: int,
-        start: int,
+        start: int | None,
         edges: dict[int, list[tuple[BDDNode, int, frozenset[int], _Tok]]],
         aps: list[str],
         name: str | None,
@@ -500,7 +556,7 @@ class _Reader:
             atoms,
             self.vars,
             num_states=n + 1,
-            initial=start,
+            initial=sink if start is None else start,  # no Start: the empty language
             sink=sink,
             edges=out,
             name=name,

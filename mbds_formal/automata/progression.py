@@ -6,7 +6,8 @@ the default).
 The translation is *formula progression with canonical BDD states*:
 
 1. **NNF.** The formula is put in negation normal form over literals,
-   ``& | X G W R`` (``U F M X[!]`` are refused: not syntactic safety). The NNF
+   ``& | X G W R`` (``X[!]`` is read as ``X``, equal on infinite words; ``U F M``
+   are refused: not syntactic safety). The NNF
    is :func:`mbds_formal.ltl.classify.nnf` and the refusal its
    :func:`~mbds_formal.ltl.classify.check_safety`; then bounded sugar
    expands (:func:`unfold_safety`): ``X[n] f = X..X f``, ``F[a..b] f = X^a (f | X(f | ... X f))``,
@@ -197,7 +198,7 @@ class _Progression:
             assert isinstance(g.arg, AP | Cmp), g
             return ~mgr.var(self.atom_var[g.arg])
         if isinstance(g, UnOp):
-            if g.op in ("X", "X[!]"):  # X[!] only when the classifier accepted it
+            if g.op in ("X", "X[!]"):  # the same on infinite words
                 return self.ob(g.arg)
             assert g.op == "G", g
             return args[0] & self.ob(g)

@@ -6,8 +6,9 @@ A play alternates: in state ``s = (x, y)`` the environment picks next inputs
 first). A player who cannot move loses. The system wins a play that either
 respects ``env_trans`` forever and satisfies ``GF env_justice_i for all i ->
 GF sys_justice_j for all j``, or on which the environment violates its
-transition relation first. Justice goals may mention primed variables (slugs
-semantics); they are then evaluated on the transition taken.
+transition relation first. Justice goals and assumptions may mention primed
+variables, next inputs and next outputs alike (slugs semantics); they are then
+evaluated on the transition taken, ``(s, s')``.
 
 Initial-state quantification (``init``):
 
@@ -90,7 +91,7 @@ class GR1Game:
         ]
         checks += [("env_trans", u, x | y | xp) for u in self.env_trans]
         checks += [("sys_trans", u, allbits) for u in self.sys_trans]
-        checks += [("env_justice", u, x | y | xp) for u in self.env_justice]
+        checks += [("env_justice", u, allbits) for u in self.env_justice]
         checks += [("sys_justice", u, allbits) for u in self.sys_justice]
         for what, u, allowed in checks:
             extra = set(ctx.bdd.support(u)) - allowed

@@ -4,7 +4,9 @@ A file has sections ``[INPUT] [OUTPUT] [ENV_INIT] [SYS_INIT] [ENV_TRANS]
 [SYS_TRANS] [ENV_LIVENESS] [SYS_LIVENESS]``; ``#`` starts a comment line. Input
 and output sections list one boolean variable per line; the other sections hold
 one formula per line (the lines of a section are conjoined, liveness lines are
-separate goals). Formulas are in prefix notation: ``! f``, ``& f g``, ``| f g``,
+separate goals; as in slugs, a liveness line may mention next values, inputs and
+outputs alike, and then holds on the transitions it is true of). Formulas are in
+prefix notation: ``! f``, ``& f g``, ``| f g``,
 ``^ f g``, constants ``0 1``, variables with ``'`` for the next value, and
 memory buffers ``$ N f_0 ... f_{N-1}`` whose value is ``f_{N-1}``, inside
 which ``? i`` refers back to ``f_i`` of the innermost enclosing buffer.
@@ -37,6 +39,32 @@ SECTIONS = (
     "[ENV_LIVENESS]",
     "[SYS_LIVENESS]",
 )
+
+PLUGIN_SECTIONS = {
+    "[OUTPUT_F]": "--IROSfastslow",
+    "[OUTPUT_S]": "--IROSfastslow",
+    "[OUTPUT_A]": "--analyzeInterleaving",
+    "[OUTPUT_B]": "--analyzeInterleaving",
+    "[OBSERVABLE_INPUT]": "--computeIncompleteInformationEstimator",
+    "[UNOBSERVABLE_INPUT]": "--computeIncompleteInformationEstimator",
+    "[CONTROLLABLE_INPUT]": "--computeIncompleteInformationEstimator",
+    "[MOTION STATE OUTPUT]": "--nonDeterministicMotion",
+    "[MOTION CONTROLLER OUTPUT]": "--nonDeterministicMotion",
+    "[OTHER OUTPUT]": "--nonDeterministicMotion",
+    "[ABSTRACTION_REGION_BDDS]": "--nonDeterministicMotion",
+}
+"""Sections that only a slugs plugin reads (the option that selects it): refused by name."""
+
+
+def unknown_section_message(header: str) -> str:
+    """The message for a section header that is not one of :data:`SECTIONS`."""
+    plugin = PLUGIN_SECTIONS.get(header)
+    if plugin is not None:
+        return (
+            f"section {header} belongs to the slugs plugin {plugin}, whose game is not plain "
+            "GR(1); only the sections " + " ".join(SECTIONS) + " are supported"
+        )
+    return f"unknown section {header} (the sections are {' '.join(SECTIONS)})"
 
 
 def read_slugsin(
@@ -105,7 +133,11 @@ def parse_slugsin(
         if line.startswith("["):
             if line not in SECTIONS:
                 raise FormatError(
-                    f"unknown section {line}", file=filename, line=lineno, column=col, source=raw
+                    unknown_section_message(line),
+                    file=filename,
+                    line=lineno,
+                    column=col,
+                    source=raw,
                 )
             section = line
             continue
@@ -171,7 +203,7 @@ def _build(ctx, filename, inputs, outputs, ins, outs, lines, init, moore) -> GR1
         "[SYS_INIT]": (ins | outs, False),
         "[ENV_TRANS]": (ins | outs, ins),
         "[SYS_TRANS]": (ins | outs, ins | outs),
-        "[ENV_LIVENESS]": (ins | outs, ins),
+        "[ENV_LIVENESS]": (ins | outs, ins | outs),
         "[SYS_LIVENESS]": (ins | outs, ins | outs),
     }
     bdd = ctx.bdd

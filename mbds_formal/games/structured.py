@@ -4,7 +4,10 @@ Variables are declared as ``name`` (boolean) or ``name:lo...hi`` (integer) in
 ``[INPUT]`` / ``[OUTPUT]``. Formulas are infix with (loosest first) ``<->``,
 ``->``, ``|``, ``^``, ``&``, ``!``, comparisons ``= != < <= > >=``, ``+ -``
 over integer terms, constants ``TRUE FALSE`` (or ``1 0`` where a formula is
-expected), and ``'`` for next values. Every line is compiled through
+expected), and ``'`` for next values. As slugs' ``compiler.py`` does, a line that
+is already a slugsin prefix formula over the boolean variables (``| ! a ! a'``:
+tokens ``& | ^ !``, ``0 1`` and boolean variables, one complete formula) is read
+as prefix notation. Every line is compiled through
 :meth:`SymbolicContext.compile`, so the integer encodings carry their domain
 invariants.
 """
@@ -17,7 +20,13 @@ from pathlib import Path
 from mbds_formal.errors import FormatError, GameError
 from mbds_formal.fileio import read_text
 from mbds_formal.games.arena import GR1Game, InitMode
-from mbds_formal.games.slugs import SECTIONS, empty_game_message, game_from_sections, source_name
+from mbds_formal.games.slugs import (
+    SECTIONS,
+    empty_game_message,
+    game_from_sections,
+    source_name,
+    unknown_section_message,
+)
 from mbds_formal.limits import MAX_INT
 from mbds_formal.ltl.ast import (
     AP,
@@ -212,6 +221,41 @@ class _Parser:
         raise self.err(f"unexpected {tok!r}", col)
 
 
+_PREFIX_OPS = {"&": 2, "|": 2, "^": 2, "!": 1}
+
+
+def _prefix_formula(raw: str, lineno: int, filename: str, booleans: set[str]):  # noqa: ANN201
+    """The formula of a slugsin-style prefix line, or ``None`` when the line is not one.
+
+    A line is a prefix line when every blank-separated token is an operator
+    ``& | ^ !``, a constant ``0 1`` or a boolean variable (primed or not), and
+    read right to left they leave exactly one formula: the check slugs'
+    ``compiler.py`` makes before it passes a line through unchanged.
+    """
+    toks: list[tuple[str, int]] = [(m.group(0), m.start() + 1) for m in re.finditer(r"\S+", raw)]
+    if not toks:
+        return None
+    for tok, _ in toks:
+        if tok not in _PREFIX_OPS and tok not in ("0", "1"):
+            if (tok[:-1] if tok.endswith("'") else tok) not in booleans:
+                return None
+    stack: list = []
+    for tok, col in reversed(toks):
+        pos = Pos(lineno, col, filename)
+        arity = _PREFIX_OPS.get(tok)
+        if arity is None:
+            stack.append(Const(tok == "1", pos) if tok in ("0", "1") else AP(tok, pos))
+        elif len(stack) < arity:
+            return None
+        elif arity == 1:
+            stack.append(Not(stack.pop(), pos))
+        else:
+            a = stack.pop()
+            b = stack.pop()
+            stack.append(BinOp("xor" if tok == "^" else "&" if tok == "&" else "|", a, b, pos))
+    return stack[0] if len(stack) == 1 else None
+
+
 def _int(text: str, err, col: int) -> int:  # noqa: ANN001
     """A decimal integer of a game file, at most 64-bit."""
     digits = text.lstrip("-")
@@ -236,6 +280,7 @@ def parse_structuredslugs(
     sys_: list[str] = []
     out: dict[str, list] = {s: [] for s in SECTIONS[2:]}
     names: list[str] = []
+    booleans: set[str] = set()
     for lineno, raw in enumerate(text.splitlines(), 1):
         line = raw.strip()
         if not line or line.startswith("#"):
@@ -247,7 +292,7 @@ def parse_structuredslugs(
 
         if line.startswith("["):
             if line not in SECTIONS:
-                raise err(f"unknown section {line}")
+                raise err(unknown_section_message(line))
             section = line
             continue
         if section is None:
@@ -267,8 +312,25 @@ def parse_structuredslugs(
             except GameError as e:
                 raise err(e.message) from None
             (env if owner == "env" else sys_).append(name)
+            if lo is None:
+                booleans.add(name)
             continue
-        f = _Parser(raw, lineno, filename).parse()
+        f = _prefix_formula(raw, lineno, filename, booleans)
+        if f is None:
+            try:
+                f = _Parser(raw, lineno, filename).parse()
+            except FormatError as e:
+                if line[0] not in "&|^" or e.hint is not None:
+                    raise
+                raise FormatError(
+                    e.message,
+                    file=e.file,
+                    line=e.line,
+                    column=e.column,
+                    source=e.source,
+                    hint="read as infix, since as a slugsin prefix line it is not one complete "
+                    "formula over & | ^ !, 0 1 and boolean variables",
+                ) from None
         try:
             u = ctx.compile(f)
         except GameError as e:

@@ -8,9 +8,9 @@ which are defined with negation swapping safety and guarantee. The bounded
 sugar is kept (``!F[a..b] f`` is ``G[a..b] !f``, ``!X[n] f`` is ``X[n] !f``).
 
 Syntactic safety is Spot's class: in negation normal form, no ``U``, ``F``,
-``M`` and no strong next ``X[!]`` (bounded ``F[a..b]`` is fine: it unfolds to
-``X`` and ``|``). Syntactic guarantee is the dual: no ``G``, ``R``, ``W``
-(bounded ``G[a..b]`` is fine).
+``M`` (bounded ``F[a..b]`` is fine: it unfolds to ``X`` and ``|``; so is the
+strong next ``X[!]``, which on infinite words is ``X``). Syntactic guarantee is
+the dual: no ``G``, ``R``, ``W`` (bounded ``G[a..b]`` is fine).
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ __all__ = [
     "first_unsafe",
     "is_syntactic_safety",
     "is_syntactic_guarantee",
+    "safety_rewrite",
     "check_safety",
     "gr1_kind",
     "GR1Kind",
@@ -136,13 +137,13 @@ def _first_bad(g: Formula, bad_unary: frozenset[str], bad_binary: frozenset[str]
     return None
 
 
-_UNSAFE_UNARY = frozenset({"F", "X[!]"})
+_UNSAFE_UNARY = frozenset({"F"})
 _UNSAFE_BINARY = frozenset({"U", "M"})
 
 
 def first_unsafe(g: Formula) -> Formula | None:
-    """The first sub-formula of ``g`` outside the safety fragment (``F``, ``X[!]``, ``U``,
-    ``M``), pre-order, left to right, or ``None`` when ``g`` is syntactic safety.
+    """The first sub-formula of ``g`` outside the safety fragment (``F``, ``U``, ``M``),
+    pre-order, left to right, or ``None`` when ``g`` is syntactic safety.
 
     ``g`` must be in negation normal form (:func:`nnf`); the one search that
     :func:`is_syntactic_safety`, :func:`check_safety` and the translators use.
@@ -151,7 +152,7 @@ def first_unsafe(g: Formula) -> Formula | None:
 
 
 def is_syntactic_safety(f: Formula) -> bool:
-    """Spot's syntactic safety: in NNF no ``U``, ``F``, ``M``, ``X[!]``."""
+    """Spot's syntactic safety: in NNF no ``U``, ``F``, ``M`` (``X[!]`` is ``X`` here)."""
     return first_unsafe(nnf(f)) is None
 
 
@@ -180,8 +181,6 @@ def check_safety(f: Formula, *, file: str | None = None) -> None:
         arg = arg if isinstance(bad.arg, AP | Const | Not | UnOp | Bounded) else f"({arg})"
         where = "under G is a liveness obligation" if under_g else "is an eventuality"
         hint = f"F {arg} {where}; bound it: F[0..k] {arg}"
-    elif isinstance(bad, UnOp):
-        hint = f"the strong next X[!] is not safety; use the weak next: X {to_string(bad.arg)}"
     elif isinstance(bad, BinOp) and bad.op == "U":
         hint = "a U b requires b to happen eventually; use the weak until a W b, or bound the wait"
     else:
@@ -189,6 +188,19 @@ def check_safety(f: Formula, *, file: str | None = None) -> None:
     negated = not _occurs(f, bad)
     note = " (from a negation: the NNF of the formula contains it)" if negated else ""
     pos = bad.pos
+    better = safety_rewrite(f)
+    if better is not None:
+        shown = to_string(better, full_parens=False)
+        raise NotSafetyError(
+            f"{to_string(f, full_parens=False)} is a safety property semantically but not "
+            f"syntactically: its sub-formula {text}{note} is outside Spot's syntactic "
+            "safety class, which the translation needs",
+            subformula=text,
+            file=(pos.file if pos and pos.file else file),
+            line=pos.line if pos else None,
+            column=pos.col if pos else None,
+            hint=f"rewrite it as the equivalent syntactic safety formula {shown}",
+        )
     raise NotSafetyError(
         f"not a safety formula: {text}{note}",
         subformula=text,
@@ -197,6 +209,79 @@ def check_safety(f: Formula, *, file: str | None = None) -> None:
         column=pos.col if pos else None,
         hint=hint,
     )
+
+
+_MAX_VALID_ATOMS = 12  # the validity check of a side condition enumerates 2^n valuations
+
+
+def _valid(f: Formula) -> bool:
+    """Whether a state formula is true under every valuation of its atoms, each atom an
+    independent boolean (sound: a formula valid so is valid for comparisons too)."""
+    names = atoms(f)
+    if len(names) > _MAX_VALID_ATOMS:
+        return False
+
+    def value(g: Formula, v: dict) -> bool:
+        def combine(h: Formula, args: list[bool]) -> bool:
+            if isinstance(h, Const):
+                return h.value
+            if isinstance(h, AP | Cmp):
+                return v[h]
+            if isinstance(h, Not):
+                return not args[0]
+            assert isinstance(h, BinOp)
+            a, b = args
+            return {"&": a and b, "|": a or b, "->": not a or b, "<->": a == b, "xor": a != b}[h.op]
+
+        return fold(g, _kids, combine)
+
+    for bits in range(2 ** len(names)):
+        v = {x: bool((bits >> k) & 1) for k, x in enumerate(names)}
+        if not value(f, v):
+            return False
+    return True
+
+
+def _rewrite_or(f: BinOp) -> Formula:
+    """``f = l | r`` in NNF, rewritten to syntactic safety by one of two equivalences:
+
+    - ``(a U b) | G a`` is ``a W b``;
+    - ``(a U c) | G d`` with ``d`` and ``c`` state formulas and ``d | c`` valid is
+      ``(a | G d) W c`` (``F r -> (!p U r)``, i.e. ``G !r | (!p U r)``, is
+      ``(!p | G !r) W r``): before the first ``c`` either ``a`` holds, or ``d``
+      holds from there on, and since ``!d`` implies ``c`` it held before too.
+    """
+    p = f.pos
+    for u, g in ((f.lhs, f.rhs), (f.rhs, f.lhs)):
+        if not (isinstance(u, BinOp) and u.op == "U" and isinstance(g, UnOp) and g.op == "G"):
+            continue
+        a, c, d = u.lhs, u.rhs, g.arg
+        if d == a:
+            return BinOp("W", a, c, pos=p)
+        if is_state_formula(d) and is_state_formula(c) and _valid(BinOp("|", d, c)):
+            return BinOp("W", BinOp("|", a, g, pos=p), c, pos=p)
+    return f
+
+
+def _rewrite_combine(f: Formula, args: list[Formula]) -> Formula:
+    if isinstance(f, BinOp):
+        g = BinOp(f.op, args[0], args[1], pos=f.pos)
+        return _rewrite_or(g) if g.op == "|" else g
+    if isinstance(f, Not):
+        return Not(args[0], pos=f.pos)
+    if isinstance(f, UnOp):
+        return UnOp(f.op, args[0], pos=f.pos)
+    if isinstance(f, Bounded):
+        return Bounded(f.op, f.lo, f.hi, args[0], pos=f.pos)
+    return f
+
+
+def safety_rewrite(f: Formula) -> Formula | None:
+    """An equivalent syntactic safety formula for ``f`` found by the rewrites of
+    :func:`_rewrite_or` on its NNF, or ``None`` (``f`` is then not syntactic safety
+    and not known to be safety at all: deciding that needs an automaton)."""
+    g = fold(nnf(f), _kids, _rewrite_combine)
+    return g if first_unsafe(g) is None else None
 
 
 def _occurs(f: Formula, g: Formula) -> bool:

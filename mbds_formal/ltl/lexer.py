@@ -33,7 +33,7 @@ _CANON = {
 _SPOT_ONLY = {
     ";": "SERE concatenation ';'",
     "@": "'@'",
-    "$": "'$'",
+    "$": "'$' outside a range bound",
     "%": "'%'",
     "?": "'?'",
     "'": "a single quote (quote names with double quotes)",
@@ -215,6 +215,11 @@ def tokenize(
                 expect_operand = False
                 break
             continue
+        if c == "$" and brackets and brackets[-1] == "bound":
+            add("op", "$", "$", i)  # Spot's open upper bound: F[2:$] a
+            i += 1
+            expect_operand = True
+            continue
         for p in _PUNCT:
             if text.startswith(p, i):
                 break
@@ -250,6 +255,8 @@ def tokenize(
 
 
 def _char_hint(c: str) -> str | None:
+    if c == "$":
+        return "'$' is only the open upper bound of a range, as in F[2:$] f or G[2..$] f"
     if c == ".":
         return 'a name cannot start with "."; quote it: ".name"'
     if c == ";":

@@ -318,9 +318,12 @@ class FormulaParser:
             return Not(self.as_formula(v), pos=self.pos(t))
         if kind == "unary":
             arg = self.as_formula(v)
-            if isinstance(data, tuple):  # ("X[!]",) or (op, lo, hi) of a bounded form
+            if isinstance(data, tuple):  # ("X[!]",), ("open", op, lo) or (op, lo, hi)
                 if data[0] == "X[!]":
                     return UnOp("X[!]", arg, pos=self.pos(t))
+                if data[0] == "open":  # F[a..] f is X[a] F f
+                    g = UnOp(data[1], arg, pos=self.pos(t))
+                    return Bounded("X", data[2], data[2], g, pos=self.pos(t)) if data[2] else g
                 return Bounded(data[0], data[1], data[2], arg, pos=self.pos(t))
             return UnOp(data, arg, pos=self.pos(t))  # type: ignore[arg-type]
         if kind == "neg":
@@ -394,8 +397,13 @@ class FormulaParser:
 
     # ---------------------------------------------------------- sub-parsers
     def bounded_head(self, t: Token) -> tuple:
-        """The bracket of ``X[n]``, ``X[!]``, ``F[a..b]``, ``G[a..b]`` (also Spot's ``[a:b]``):
-        ``("X[!]",)`` or ``(op, lo, hi)``; the operand follows."""
+        """The bracket of ``X[n]``, ``X[!]``, ``F[a..b]``, ``G[a..b]`` (also Spot's ``[a:b]``),
+        with Spot's strong ``!`` before ``]`` and open ranges ``[a..]``, ``[a:$]``:
+        ``("X[!]",)``, ``(op, lo, hi)`` or ``("open", op, lo)``; the operand follows.
+
+        On infinite words a strong form equals the weak one (``X[3!] f`` is ``X[3] f``,
+        ``F[2:3!] f`` is ``F[2..3] f``), and an open range is ``X[a]`` of the unbounded
+        operator (``G[2..] f`` is ``X[2] G f``)."""
         lb = self.next()  # '['
         if t.value == "X" and self.at("!"):
             self.next()
@@ -406,33 +414,41 @@ class FormulaParser:
         lo_tok = self.peek()
         lo = self.bound_value()
         if t.value == "X":
-            if self.at("!"):
-                raise self.err("strong X[n!] is not supported", self.peek(), hint="write X[n]")
             if self.at("..", ":", ","):
                 raise self.err("X[n] takes one number, not a range", self.peek())
             self.check_bound(f"X[{lo}]", lo, lo_tok)
-            self.bracket_close(lb, t)
+            self.strong_close(lb, t)
             return ("X", lo, lo)
         if not self.at("..", ":", ","):
             raise self.err(
                 f"{t.text}[a..b] expects two bounds", self.peek(), hint=f"write {t.text}[0..{lo}]"
             )
         self.next()
-        if self.at("]"):
-            raise self.err(
-                f"unbounded {t.text}[{lo}..] is not supported",
-                self.peek(),
-                hint=f"write X[{lo}] {t.text} f" if lo else f"write {t.text} f",
-            )
+        if self.at("]", "!", "$"):
+            if self.at("$"):
+                self.next()
+            self.check_bound(f"X[{lo}]", lo, lo_tok)
+            self.strong_close(lb, t)
+            return ("open", t.value, lo)
         hi_tok = self.peek()
         hi = self.bound_value()
         if hi < lo:
             raise self.err(
-                f"reversed range {t.text}[{lo}..{hi}]", hi_tok, hint=f"write {t.text}[{hi}..{lo}]"
+                f"reversed range {t.text}[{lo}..{hi}]: the lower bound is above the upper one; "
+                f"Spot swaps the bounds and reads {t.text}[{hi}..{lo}], this parser does not "
+                "guess",
+                hi_tok,
+                hint=f"write {t.text}[{hi}..{lo}]",
             )
         self.check_bound(f"{t.text}[{lo}..{hi}]", hi, hi_tok)
-        self.bracket_close(lb, t)
+        self.strong_close(lb, t)
         return (t.value, lo, hi)
+
+    def strong_close(self, lb: Token, t: Token) -> None:
+        """``]`` or Spot's strong ``!]`` (the same on infinite words)."""
+        if self.at("!"):
+            self.next()
+        self.bracket_close(lb, t)
 
     def check_bound(self, shown: str, n: int, where: Token) -> None:
         if limits.MAX_BOUND.exceeded(n):

@@ -52,8 +52,10 @@ def to_ltlf(f: Formula):  # type: ignore[no-untyped-def]
             assert isinstance(g.arg, AP), g
             return LTLfNot(LTLfAtomic(g.arg.name))
         if isinstance(g, UnOp):
-            assert g.op in ("X", "G"), g
-            return LTLfWeakNext(conv(g.arg)) if g.op == "X" else LTLfAlways(conv(g.arg))
+            assert g.op in ("X", "X[!]", "G"), g
+            if g.op == "G":
+                return LTLfAlways(conv(g.arg))
+            return LTLfWeakNext(conv(g.arg))  # X[!] is X on infinite words
         if isinstance(g, Bounded):
             a = conv(g.arg)
             if g.op == "X":

@@ -154,3 +154,37 @@ def test_two_props_against_mona(f: Formula) -> None:
 @given(safety_formulas(max_leaves=6))
 def test_three_props_against_mona(f: Formula) -> None:
     compare_with_mona(f)
+
+
+# Issue 17: Spot's strong and open bounds (item 8), the strong next in safety (item 10)
+# and the safety rewrites suggested by check_safety (item 11), against MONA.
+SPOT_FORMS = [
+    "G[2..3!] a",
+    "G[2..!] a",
+    "G[2..] a",
+    "G[1:$] (a | b)",
+    "X[3!] a",
+    "F[2:3!] a",
+    "G(a -> X[!] b)",
+    "X[!] a & G(b -> X[!] X[!] a)",
+]
+
+
+@pytest.mark.parametrize("text", SPOT_FORMS)
+def test_spot_forms_against_mona(text: str) -> None:
+    from mbds_formal.ltl.classify import nnf
+    from mbds_formal.ltl.parser import parse_formula
+
+    compare_with_mona(nnf(parse_formula(text)))
+
+
+@pytest.mark.parametrize(
+    "text", ["F r -> (!p U r)", "G(q -> (F r -> (!p U (s | r))))", "(a U b) | G a"]
+)
+def test_suggested_safety_rewrites_against_mona(text: str) -> None:
+    from mbds_formal.ltl.classify import nnf, safety_rewrite
+    from mbds_formal.ltl.parser import parse_formula
+
+    better = safety_rewrite(parse_formula(text))
+    assert better is not None
+    compare_with_mona(nnf(better))

@@ -87,7 +87,8 @@ def game_specs(
     env_trans = draw(st.lists(_formulas(env_next), max_size=2))
     sys_trans = draw(st.lists(_formulas(all_next), max_size=3))
     if liveness:
-        env_goal_atoms = cur if state_goals else st.one_of(cur, env_next)
+        # slugs lets assumptions read next outputs too: they hold on transitions
+        env_goal_atoms = cur if state_goals else st.one_of(cur, env_next, all_next)
         sys_goal_atoms = cur if state_goals else st.one_of(cur, all_next)
         env_j = draw(st.lists(_formulas(env_goal_atoms, 3), max_size=2))
         sys_j = draw(st.lists(_formulas(sys_goal_atoms, 3), max_size=2))

@@ -46,12 +46,9 @@ def test_nnf_preserves_semantics_on_lassos(f) -> None:
 @settings(max_examples=150, deadline=None)
 @given(formulas(props, max_leaves=8))
 def test_negation_swaps_safety_and_guarantee(f) -> None:
-    # an equivalence only without X[!]: !X[!] a is X !a (safety), X[!] a is not safety
-    if is_syntactic_safety(f):
-        assert is_syntactic_guarantee(Not(f))
-    strong = any(isinstance(g, UnOp) and g.op == "X[!]" for g in subformulas(f))
-    if not strong:
-        assert is_syntactic_guarantee(f) == is_syntactic_safety(Not(f))
+    # X[!] is X on infinite words: safety and guarantee both, so this is an equivalence
+    assert is_syntactic_safety(f) == is_syntactic_guarantee(Not(f))
+    assert is_syntactic_guarantee(f) == is_syntactic_safety(Not(f))
 
 
 @settings(max_examples=150, deadline=None)
@@ -65,7 +62,7 @@ SAFETY = [
     ("G a", True), ("G(a -> X b)", True), ("a W b", True), ("a R b", True),
     ("G(req -> F[0..3] ack)", True), ("X[3] a", True), ("G[1..4] a", True),
     ("!F a", True), ("!(a U b)", True), ("!(a M b)", True), ("true", True),
-    ("F a", False), ("a U b", False), ("a M b", False), ("X[!] a", False),
+    ("F a", False), ("a U b", False), ("a M b", False), ("X[!] a", True),
     ("G F a", False), ("!G a", False), ("!(a W b)", False), ("a <-> F b", False),
     ("F a -> G b", True), ("G a -> G b", False), ("!X[!] a", True),
 ]  # fmt: skip
@@ -101,9 +98,7 @@ def test_not_safety_names_the_subformula_and_position() -> None:
     assert e.subformula == "F !b" and (e.line, e.column) == (1, 6)
     assert "negation" in e.message
 
-    with pytest.raises(NotSafetyError) as ei:
-        check_safety(parse_formula("X[!] a"))
-    assert "weak next" in ei.value.hint
+    check_safety(parse_formula("X[!] a"))  # X[!] is X on infinite words (issue 17)
 
 
 def test_nnf_keeps_bounded_and_positions() -> None:

@@ -42,7 +42,7 @@ def test_x1_guarantee_is_a_gr1_transition_to_classify_and_a_step_to_the_shields(
         ("G(a -> F b)", "F b"),
         ("G a & (b U c)", "b U c"),
         ("!(a W b)", "!a M !b"),
-        ("X[!] a", "X[!] a"),
+        ("X[!] a", None),  # X[!] is X on infinite words (issue 17)
         ("G(a -> X b) & G(c W d)", None),
         ("!X[!] a", None),
     ],
