@@ -28,6 +28,40 @@ has no safe action, the proposal is executed, the line carries ``"error"``, and 
 run stops there. Exit 0 when the monitor saw no violation, 1 otherwise (the first
 violation is printed as ``file:line:col: t=T: name violated``), 2 on bad input
 (nothing written). The trace is written atomically (``-``: standard output).
+
+Particle worlds: ``mbds simulate --env spread|adversary --agents N --scheme
+dynamic|central|cbf|none --k K --steps T --proposals random|adversarial --seed S
+--trace out.jsonl [--no-brake]`` runs mpe2's simple spread or simple adversary with
+the brake (:mod:`mbds_formal.envs.spread_v0`, :mod:`mbds_formal.envs.adversary_v0`;
+``--no-brake``: the standard task), through
+:func:`mbds_formal.marl.particle_loop.particle_loop`. SPEC_OR_SHIELD is left out
+(or ``builtin``): the spec is the collision spec, which the shields carry as the
+abstraction's built-in collision predicate (``specs/mpe/collision.ltl`` states
+exactly it; compiling that file at the default frame is slow, so it is not done per
+run). Schemes: ``dynamic`` (default; ``DynamicShielding(abstraction, k,
+duration)``, ``k`` default 2, ``duration`` default 1: a receding horizon),
+``central`` (one game over all agents on the abstraction's whole frame: measured
+feasible for 2 agents only, refused beyond), ``cbf`` (the decentralized CBF filter,
+:class:`mbds_formal.shields.cbf.CBFFilter`), ``none`` (unshielded, as
+``--no-shield``); ``factored`` is refused (it needs a bounded map partitioned in
+advance). ``--steps`` defaults to 25 (the episode length, mpe2's ``max_cycles``);
+``--position-resolution``/``--velocity-resolution`` set the abstraction's cells.
+Proposals: ``random`` (uniform, the brake included) or ``adversarial`` (every agent
+at full thrust toward its nearest neighbour). The trace has one JSON object per
+line, as above, with ``collisions`` (the pairs nearer than the sum of the radii
+after the step, by the env's physics) in place of ``violations``, ``groups`` (the
+dynamic shield's groups) where there are groups, and ``state`` in world units::
+
+    {"t": 0, "state": {"x0": -0.41, "y0": 0.77, "vx0": 0.0, "vy0": 0.0, "x1": ...},
+     "proposed": [], "executed": [], "replaced": [], "collisions": []}
+
+Collisions are judged by the physics (``env.collisions()``), not by a monitor on
+the cells. A scheme with no safe action: the proposal runs, the line carries
+``"error"``, the run stops there. A one-line summary goes to stderr (collisions,
+interventions, stuck steps of the CBF filter, ms per step in the scheme, which
+includes abstracting the world for a shield). Exit 1 when any pair came closer than
+the sum of the radii, 0 otherwise, 2 on bad input (unknown env, ``--agents`` < 2,
+an impossible resolution, ``--k`` < 1, ``--scheme factored``; nothing written).
 """
 
 from __future__ import annotations
@@ -45,6 +79,12 @@ from mbds_formal.fileio import atomic_open
 __all__ = ["add_parser", "run", "make_scheme"]
 
 SCHEMES = ("central", "factored", "dynamic")
+PARTICLE_ONLY = ("cbf", "none")
+"""``--scheme`` values beyond the registry: ``cbf`` (the particle worlds only) and ``none``."""
+PARTICLE_ENVS = ("spread", "adversary")
+CENTRAL_MAX_AGENTS = 2
+"""The most agents ``--scheme central`` takes on a particle world (measured: see
+:func:`_particle_scheme`)."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -56,18 +96,42 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("spec", metavar="SPEC_OR_SHIELD", help="spec file, 'builtin', or shield file")
+    p.add_argument(
+        "spec",
+        metavar="SPEC_OR_SHIELD",
+        nargs="?",
+        help="spec file, 'builtin', or shield file (optional with --env: the collision spec)",
+    )
+    p.add_argument("--env", metavar="ENV", help="a particle world: spread or adversary (mpe2)")
     p.add_argument("--map", help="ISR, MIT, Pentagon, SUNY or a .map file (default ISR)")
     p.add_argument("--agents", type=int, help="number of agents (default 4)")
-    p.add_argument("--scheme", choices=SCHEMES, help="shielding scheme (default central)")
-    p.add_argument("--k", type=int, help="look-ahead horizon (default 3)")
-    p.add_argument("--duration", type=int, help="steps a shield is used (default k)")
+    p.add_argument(
+        "--scheme",
+        choices=SCHEMES + PARTICLE_ONLY,
+        help="shielding scheme (default central; dynamic with --env); cbf: the CBF filter "
+        "(--env only); none: unshielded",
+    )
+    p.add_argument("--k", type=int, help="look-ahead horizon (default 3; 2 with --env)")
+    p.add_argument("--duration", type=int, help="steps a shield is used (default k; 1 with --env)")
     p.add_argument("--terminal", action="store_true", help="end the horizon in the invariant")
-    p.add_argument("--steps", type=int, default=100, help="steps to run (default 100)")
+    p.add_argument("--steps", type=int, help="steps to run (default 100; 25 with --env)")
     p.add_argument("--proposals", choices=PROPOSALS, default="random", help="default random")
     p.add_argument("--seed", type=int, default=0, help="seed of proposals and placements")
     p.add_argument("--trace", required=True, metavar="FILE", help="trace (.jsonl; - for stdout)")
     p.add_argument("--no-shield", action="store_true", help="run the proposals unshielded")
+    p.add_argument("--no-brake", action="store_true", help="--env: mpe2's 5 actions, no brake")
+    p.add_argument(
+        "--position-resolution",
+        type=float,
+        metavar="H",
+        help="--env: position cell side of the abstraction (world units, default 0.05)",
+    )
+    p.add_argument(
+        "--velocity-resolution",
+        type=float,
+        metavar="H",
+        help="--env: velocity cell width of the abstraction (world units/s, default 0.25)",
+    )
     return p
 
 
@@ -247,11 +311,32 @@ def run(args: argparse.Namespace) -> int:
     from mbds_formal.marl.monitor import RuntimeMonitor
     from mbds_formal.shields.obligations import compile_spec
 
+    if args.env is not None:
+        return _run_particles(args)
+    if args.spec is None:
+        raise ShieldError(
+            "give SPEC_OR_SHIELD (a spec file, 'builtin', or a shield file), or --env "
+            f"{'|'.join(PARTICLE_ENVS)} for a particle world"
+        )
+    for flag, given in (
+        ("--no-brake", args.no_brake),
+        ("--position-resolution", args.position_resolution is not None),
+        ("--velocity-resolution", args.velocity_resolution is not None),
+    ):
+        if given:
+            raise ShieldError(f"{flag} is for the particle worlds: add --env spread|adversary")
+    if args.scheme == "cbf":
+        raise ShieldError(
+            "--scheme cbf (the CBF filter) runs on the particle worlds only: add "
+            "--env spread|adversary"
+        )
+    if args.scheme == "none":
+        args.scheme, args.no_shield = None, True
+    if args.steps is None:
+        args.steps = 100
     if args.steps < 0:
         raise ShieldError(f"--steps must be >= 0, not {args.steps}")
-    folder = Path(args.trace).parent
-    if args.trace != "-" and not folder.is_dir():
-        raise FileNotFoundError(errno.ENOENT, "no such folder for the trace", str(folder))
+    _check_trace_folder(args.trace)
     if args.agents is not None and args.agents < 1:
         raise ShieldError(f"--agents must be >= 1, not {args.agents}")
     if args.k is not None and args.k < 1:
@@ -313,3 +398,157 @@ def run(args: argparse.Namespace) -> int:
         file=say,
     )
     return 0
+
+
+# ---------------------------------------------------------------- particle worlds
+
+
+def _check_trace_folder(trace: str) -> None:
+    folder = Path(trace).parent
+    if trace != "-" and not folder.is_dir():
+        raise FileNotFoundError(errno.ENOENT, "no such folder for the trace", str(folder))
+
+
+def _particle_env(args: argparse.Namespace, agents: int, steps: int):
+    """The env ``--env`` names, with the brake unless ``--no-brake``, at the resolutions
+    given, its episode ``steps`` long.
+
+    Raises:
+        ExperimentError: an unknown env.
+        ShieldError: an impossible resolution (the abstraction's message).
+    """
+    from mbds_formal.errors import ExperimentError, ShieldError
+
+    if args.env not in PARTICLE_ENVS:
+        raise ExperimentError(
+            f"unknown env {args.env!r}: expected one of {', '.join(PARTICLE_ENVS)}"
+        )
+    from mbds_formal.envs import adversary_v0, spread_v0
+
+    parallel_env = spread_v0.parallel_env if args.env == "spread" else adversary_v0.parallel_env
+    kw: dict[str, Any] = {}
+    if args.position_resolution is not None:
+        kw["position_resolution"] = args.position_resolution
+    if args.velocity_resolution is not None:
+        kw["velocity_resolution"] = args.velocity_resolution
+    try:
+        return parallel_env(N=agents, brake=not args.no_brake, max_cycles=max(1, steps), **kw)
+    except ShieldError as e:  # the abstraction's cells: name the flags that set them
+        if not kw:
+            raise
+        flags = " / ".join("--" + name.replace("_", "-") for name in kw)
+        raise ShieldError(f"{flags}: {e}") from None
+
+
+def _particle_scheme(scheme: str, env, k: int, duration: int):
+    """The scheme ``--scheme`` names on a particle env (``None``: unshielded).
+
+    ``central`` is :class:`~mbds_formal.shields.centralized.CentralizedShielding` on the
+    abstraction's global frame (``±extent``, 320 x 320 position cells per agent at the
+    default resolution). Measured on this project's 2-core machine (k = 2, duration 1,
+    spread): N = 2 builds in about 8 s and then takes about 0.36 s per step; N = 3 and
+    N = 4 did not finish building in 240 s (and grew past 2.8 GB). So it runs up to
+    :data:`CENTRAL_MAX_AGENTS` agents and is refused beyond, with that reason.
+
+    Raises:
+        ShieldError: ``factored`` (it needs a bounded, pre-partitioned map), ``central``
+            beyond :data:`CENTRAL_MAX_AGENTS`, or the scheme's own errors.
+    """
+    from mbds_formal.errors import ShieldError
+
+    n = len(env.possible_agents)
+    if scheme == "none":
+        return None
+    if scheme == "cbf":
+        from mbds_formal.shields.cbf import CBFFilter
+
+        return CBFFilter.for_env(env)
+    if scheme == "dynamic":
+        from mbds_formal.shields.dynamic import DynamicShielding
+
+        return DynamicShielding(env.abstraction, k, duration=duration)
+    if scheme == "central":
+        if n > CENTRAL_MAX_AGENTS:
+            raise ShieldError(
+                f"--scheme central on a particle world: the one game over all {n} agents on "
+                f"the unbounded plane's whole frame is infeasible beyond "
+                f"{CENTRAL_MAX_AGENTS} agents (N=3 does not build in 4 minutes); use "
+                "--scheme dynamic (local games) or --scheme cbf"
+            )
+        from mbds_formal.shields.centralized import CentralizedShielding
+
+        return CentralizedShielding(env.abstraction, k, duration=duration)
+    if scheme == "factored":
+        raise ShieldError(
+            "--scheme factored cannot run on a particle world: factored shielding needs a "
+            "bounded map partitioned into regions in advance, and the particle plane is "
+            "unbounded; use --scheme dynamic"
+        )
+    raise ShieldError(f"unknown scheme {scheme!r}")  # argparse's choices keep this out
+
+
+def _run_particles(args: argparse.Namespace) -> int:
+    """``mbds simulate --env ...`` (module docstring, "Particle worlds")."""
+    from mbds_formal.errors import ShieldError
+    from mbds_formal.marl.particle_loop import make_particle_proposer, particle_loop
+
+    if args.spec is not None and args.spec != "builtin":
+        raise ShieldError(
+            f"with --env the spec is the collision spec built into the particle abstraction "
+            f"(specs/mpe/collision.ltl states it): leave out {args.spec!r} (or give 'builtin')"
+        )
+    for flag, given in (("--map", args.map is not None), ("--terminal", args.terminal)):
+        if given:
+            raise ShieldError(f"{flag} is for the gridworld, not a particle world (--env)")
+    if args.no_shield and args.scheme not in (None, "none"):
+        raise ShieldError(f"--no-shield and --scheme {args.scheme}: give one of them")
+    scheme = "none" if args.no_shield else (args.scheme or "dynamic")
+    agents = 4 if args.agents is None else args.agents
+    if agents < 2:
+        raise ShieldError(f"--agents must be >= 2 on a particle world, not {agents}")
+    k = 2 if args.k is None else args.k
+    if k < 1:
+        raise ShieldError(f"--k must be >= 1, not {k}")
+    duration = 1 if args.duration is None else args.duration
+    if not 1 <= duration <= k:
+        raise ShieldError(f"--duration must be in 1..k (k={k}), not {duration}")
+    steps = 25 if args.steps is None else args.steps
+    if steps < 0:
+        raise ShieldError(f"--steps must be >= 0, not {steps}")
+    _check_trace_folder(args.trace)
+    propose = make_particle_proposer(args.proposals)
+    env = _particle_env(args, agents, steps)
+    shielding = _particle_scheme(scheme, env, k, duration)
+
+    records: list[dict] = []
+    result = particle_loop(
+        env, shielding, propose, steps=steps, seed=args.seed, trace=records.append
+    )
+    if not records:  # the scheme failed at the start: no safe action there
+        raise ShieldError(f"no run: {result.error}")
+    _write_lines(records, args.trace, lambda rec: None)
+
+    if result.error is not None:
+        print(f"mbds: note: {result.error}; the proposal ran, and the run stopped", file=sys.stderr)
+    what = {"none": "unshielded", "cbf": "CBF filter"}.get(scheme, f"{scheme} shield, k={k}")
+    brake = "" if not args.no_brake else ", no brake"
+    parts = [f"{result.collisions} collision(s) in {result.steps} steps"]
+    if result.first_collision is not None:
+        t, (i, j) = result.first_collision
+        parts[0] += f" (first t={t}: agents {i} and {j})"
+    if shielding is not None:
+        ms = 1000.0 * result.shield_seconds / max(1, result.steps)
+        parts.append(f"{result.interventions} intervention(s)")
+        if "stuck" in result.counters:
+            parts.append(f"{result.counters['stuck']} stuck")
+        parts.append(
+            f"{ms:.3f} ms per step in the {'filter' if scheme == 'cbf' else 'shield'} "
+            f"(reset {1000.0 * result.reset_seconds:.1f} ms)"
+        )
+    dest = "" if args.trace == "-" else f"; trace {args.trace}"
+    print(
+        f"{args.env} N={agents}{brake}, {what}, {args.proposals} proposals: "
+        f"{', '.join(parts)}{dest}",
+        file=sys.stderr,
+    )
+    return 1 if result.collisions else 0

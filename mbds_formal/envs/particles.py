@@ -205,6 +205,45 @@ class ParticlePhysics:
         v = (self.accel / self.mass * self.dt + self.disturbance(clearance)) / self.damping
         return v if self.max_speed is None else min(v, self.max_speed)
 
+    def velocity_options(self, vel: np.ndarray, n_actions: int) -> np.ndarray:
+        """Each agent's nominal next velocity under each action: ``(N, A, 2)`` from the
+        velocities ``vel`` (``(N, 2)``), for actions ``0 .. n_actions - 1`` (5: mpe2's
+        stay, left, right, down, up; 6: and the brake).
+
+        Exactly :meth:`BrakeWorldMixin.integrate_state` without contact forces, in the
+        same float operations: damping, ``accel * dt / mass``, the brake law, the
+        ``max_speed`` clamp (so it equals stepping the real world whenever the contact
+        forces are 0, as in simple adversary; tested).
+
+        Raises:
+            ExperimentError: ``vel`` not ``(N, 2)``, or ``n_actions`` not 5 or 6.
+        """
+        v = np.asarray(vel, dtype=np.float64)
+        if v.ndim != 2 or v.shape[1] != 2:
+            raise ExperimentError(f"velocities must be an (N, 2) array, not shape {v.shape}")
+        if int(n_actions) not in (5, 6):
+            raise ExperimentError(
+                f"the particle worlds have 5 actions (6 with the brake), not {n_actions}"
+            )
+        a = int(n_actions)
+        u = np.array([_DIRECTION[i] for i in range(a)], dtype=np.float64) * self.accel  # (A, 2)
+        w = v * (1 - self.damping)  # (N, 2), as integrate_state: p_vel * (1 - damping)
+        out = w[:, None, :] + (u[None, :, :] / self.mass) * self.dt  # (N, A, 2)
+        if a == 6:
+            # the brake: force (0, 0) was added above (w + 0.0 == w exactly), then the law
+            c = self.brake_accel * self.dt
+            norm = np.sqrt(np.square(w[:, 0]) + np.square(w[:, 1]))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                braked = w * (1.0 - c / norm)[:, None]
+            out[:, BRAKE, :] = np.where((norm <= c)[:, None], 0.0, braked)
+        if self.max_speed is not None:
+            speed = np.sqrt(np.square(out[..., 0]) + np.square(out[..., 1]))
+            over = speed > self.max_speed
+            with np.errstate(divide="ignore", invalid="ignore"):
+                clamped = out / speed[..., None] * self.max_speed
+            out = np.where(over[..., None], clamped, out)
+        return out
+
 
 # ---------------------------------------------------------------- the world step
 
