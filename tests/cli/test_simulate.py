@@ -3,31 +3,17 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 
-from mbds_formal.cli import main
 from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
 from mbds_formal.envs.gridworld_maps import load_map
+from tests.cli.helpers import lines, run
 from tests.conftest import REPO
 
 LIBRARY = sorted((REPO / "specs" / "gridworld").glob("*.ltl"))
 ISR = load_map("ISR")
 ROOM_MAP = "name room\nstart 0,0 2,3\ngoal 0,3 2,0\ngrid\n....\n.#..\n....\n"
-
-
-def run(capsys, *argv):
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as e:  # argparse's usage errors
-        code = int(e.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def lines(path: Path) -> list[dict]:
-    return [json.loads(x) for x in path.read_text().splitlines()]
 
 
 def test_trace_format(capsys, tmp_path):

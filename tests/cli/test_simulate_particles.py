@@ -5,29 +5,15 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from mbds_formal.cli import main
 from mbds_formal.envs import adversary_v0, spread_v0
+from tests.cli.helpers import lines, run
 
 RADIUS_SUM = 0.3  # both scenarios: agents of size 0.15
 DT = 0.1
-
-
-def run(capsys, *argv):
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as e:  # argparse's usage errors
-        code = int(e.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def lines(path: Path) -> list[dict]:
-    return [json.loads(x) for x in path.read_text().splitlines()]
 
 
 def positions(rec: dict, n: int) -> np.ndarray:
