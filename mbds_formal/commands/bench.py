@@ -1,4 +1,4 @@
-"""``mbds bench ltl|gr1|shields``: benchmarks run side by side with their peers.
+"""``mbds bench ltl|gr1|shields|mpe``: benchmarks run side by side with their peers.
 
 ``ltl``: our LTL→safety-automaton translation against ltlf2dfa+MONA on the
 specs in ``specs/`` and generated families (needs the ``test`` extra and the
@@ -6,7 +6,9 @@ specs in ``specs/`` and generated families (needs the ``test`` extra and the
 ``bench`` extra; and slugs when a ``slugs`` binary is on PATH) on a folder of
 ``.slugsin`` instances; over the whole corpus it takes more than 30 minutes, so
 try ``--only`` and ``--timeout`` first. ``shields``: query, recompute and
-scaling of the three shielding schemes, about 9 minutes. Each prints a
+scaling of the three shielding schemes, about 9 minutes. ``mpe``: dynamic
+shielding, the CBF filter and no shield on the particle worlds, per N (about 4
+minutes with the defaults; ``--figure FILE`` also draws one adversarial rollout). Each prints a
 Markdown table, row by row for ``gr1`` and with a progress line on stderr for
 ``gr1`` and ``shields``; Ctrl-C prints the rows finished so far.
 ``--write FILE`` also replaces that benchmark's section in FILE (e.g.
@@ -20,6 +22,7 @@ import re
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from mbds_formal.commands.common import (
     nonnegative_int,
@@ -38,7 +41,7 @@ __all__ = ["add_parser", "run", "replace_section"]
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "bench",
-        help="benchmarks side by side with peer tools (ltl, gr1, shields)",
+        help="benchmarks side by side with peer tools (ltl, gr1, shields, mpe)",
         description=__doc__,
     )
     bsub = p.add_subparsers(dest="bench", metavar="WHAT", required=True, parser_class=type(p))
@@ -98,6 +101,35 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     ps.add_argument("--timeout", type=positive_float, default=60.0, help="seconds per run")
     ps.add_argument("--seed", type=nonnegative_int, default=0, help="seed of map and walks")
     ps.add_argument("--write", metavar="FILE", help="replace the shields section of FILE")
+    pm = bsub.add_parser(
+        "mpe",
+        help="particle worlds: dynamic shielding, CBF filter, none, per N",
+        description="Dynamic shielding (k=2, duration 1), the CBF filter and no shield on "
+        "spread_v0 with the brake, side by side per N: shield ms per env step, agent-steps, "
+        "collisions (env physics), no-safe-action and stuck counts. Agents spawn "
+        "sparse. About 4 minutes with the defaults; raise --episodes for more agent-steps.",
+    )
+    pm.add_argument("--agents", default="4,8,12,24,48", metavar="N,N,...", help="comma-separated N")
+    pm.add_argument(
+        "--episodes", type=positive_int, default=40, help="episodes per row, random proposals"
+    )
+    pm.add_argument(
+        "--adversarial-episodes",
+        type=nonnegative_int,
+        default=8,
+        help="episodes per row, adversarial proposals (0: no adversarial rows)",
+    )
+    pm.add_argument("--steps", type=positive_int, default=25, help="steps per episode")
+    pm.add_argument("--seed", type=nonnegative_int, default=0, help="first episode's seed")
+    pm.add_argument("--write", metavar="FILE", help="replace the MPE section of FILE")
+    pm.add_argument(
+        "--figure",
+        metavar="PNG",
+        help="also draw one adversarial rollout (N=4) with and without the shield to PNG",
+    )
+    pm.add_argument(
+        "--figure-only", action="store_true", help="only draw the figure (needs --figure)"
+    )
     return p
 
 
@@ -224,9 +256,52 @@ def _shields(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mpe(args: argparse.Namespace) -> int:
+    from mbds_formal.bench import mpe as bm
+
+    if args.figure_only and not args.figure:
+        raise MbdsError("--figure-only needs --figure FILE")
+    if args.figure:
+        drawn = bm.rollout_figure(args.figure)
+        print(f"mbds: wrote {args.figure}: {drawn}", file=sys.stderr)
+        if args.figure_only:
+            return 0
+    bar = _Progress("mpe")
+    rows: list = []
+    proposals = ("random", "adversarial") if args.adversarial_episodes else ("random",)
+
+    def on_row(row: object, done: int, n: int) -> None:
+        rows.append(row)
+        r: Any = row
+        bar.show(done, n, f"{r.proposals} {r.scheme} N={r.n}: {r.collisions} collisions")
+
+    t0 = time.perf_counter()
+    try:
+        got, notes = bm.run_mpe_bench(
+            _ints(args.agents),
+            proposals=proposals,
+            episodes=args.episodes,
+            adversarial_episodes=args.adversarial_episodes,
+            steps=args.steps,
+            seed=args.seed,
+            on_row=on_row,
+        )
+    except KeyboardInterrupt:
+        print(bm.format_markdown(rows, [], seconds=time.perf_counter() - t0), flush=True)
+        bar.interrupted(len(rows), None)
+        return 130
+    report = bm.format_markdown(got, notes, seconds=time.perf_counter() - t0)
+    print(report)
+    if args.write:
+        replace_section(args.write, "MPE (particle worlds)", report)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     if args.bench == "gr1":
         return _gr1(args)
+    if args.bench == "mpe":
+        return _mpe(args)
     if args.bench == "shields":
         return _shields(args)
     from mbds_formal.bench import ltl as bl

@@ -80,7 +80,14 @@ from mbds_formal.ltl.ast import Formula, IntRange, variables_of
 from mbds_formal.symbolic.backend import BDDNode
 from mbds_formal.symbolic.context import StateBDD, SymbolicContext, Valuation, Value
 
-__all__ = ["ParticleAbstraction", "LocalParticleAbstraction", "ParticleLocalView", "CellModel"]
+__all__ = [
+    "ParticleAbstraction",
+    "LocalParticleAbstraction",
+    "ParticleLocalView",
+    "PairwiseTables",
+    "GroupTables",
+    "CellModel",
+]
 
 Range = tuple[int, int]
 Domains = tuple[Range, Range, Range, Range]
@@ -247,15 +254,32 @@ class CellModel:
             by_offset: dict[Range, list[int]] = {}
             for j in range(vlo, vhi + 1):
                 by_offset.setdefault(self.offsets[j], []).append(j)
-            u = ctx.bdd.false
-            for (olo, ohi), js in by_offset.items():
-                move = ctx.bdd.false
-                for c in range(plo, phi + 1):
-                    lo, hi = _clamp(c + olo, c + ohi, plo, phi)
-                    move |= ctx.eq(p, c) & value_range(ctx, p, lo, hi, primed=True)
-                u |= value_range_set(ctx, v, js) & move
-            parts.append(u)
-        (xlo, xhi), (ylo, yhi) = dom[2], dom[3]
+            sources = {o: value_range_set(ctx, v, js) for o, js in by_offset.items()}
+            parts.append(self._moves(ctx, p, (plo, phi), sources))
+        parts.append(self.velocity_part(ctx, (vx, vy, act), (dom[2], dom[3])))
+        return parts
+
+    @staticmethod
+    def _moves(
+        ctx: SymbolicContext, p: str, prange: Range, sources: dict[Range, BDDNode]
+    ) -> BDDNode:
+        """``p' in p + [lo, hi]`` (clamped to ``prange``) where ``sources[(lo, hi)]`` holds."""
+        plo, phi = prange
+        u = ctx.bdd.false
+        for (olo, ohi), src in sources.items():
+            move = ctx.bdd.false
+            for c in range(plo, phi + 1):
+                lo, hi = _clamp(c + olo, c + ohi, plo, phi)
+                move |= ctx.eq(p, c) & value_range(ctx, p, lo, hi, primed=True)
+            u |= src & move
+        return u
+
+    def velocity_part(
+        self, ctx: SymbolicContext, names: Sequence[str], dom: tuple[Range, Range]
+    ) -> BDDNode:
+        """The velocity successors of one agent (``names = (vx, vy, act)``), clamped to ``dom``."""
+        vx, vy, act = names
+        (xlo, xhi), (ylo, yhi) = dom
         by_target: dict[tuple[Range, Range], BDDNode] = {}
         for jx in range(xlo, xhi + 1):
             ex = ctx.eq(vx, jx)
@@ -272,8 +296,7 @@ class CellModel:
                 & value_range(ctx, vx, a0, a1, primed=True)
                 & value_range(ctx, vy, b0, b1, primed=True)
             )
-        parts.append(u)
-        return parts
+        return u
 
     def collision_bdd(
         self,
@@ -621,6 +644,12 @@ class ParticleAbstraction(_Cells):
     min_cluster_radius = 2
     """Radius 2 = one step each: agents of different groups cannot collide in one step."""
 
+    lone_agent_free = True
+    """The built-in predicate is pairwise and a local view's successors are clamped into
+    its ranges, so the k-step game of one agent carrying no obligation allows every
+    action (tested): group shields skip its synthesis
+    (:mod:`mbds_formal.shields.local`)."""
+
     def _boxes(self, state: State, t: int) -> np.ndarray:
         rows = []
         m = self.model
@@ -752,6 +781,12 @@ class ParticleLocalView:
     query_vars: tuple[str, ...]
     memory_estimate: int
     _seen: dict = field(default_factory=dict, compare=False, repr=False)
+    _tables: GroupTables | None = field(default=None, compare=False, repr=False)
+
+    def explicit_tables(self, terminal: bool) -> GroupTables | None:
+        """The group's tables in closed form (:class:`PairwiseTables`: ``k <= 2``, the
+        built-in predicate, no terminal condition), ``None`` where they do not apply."""
+        return None if terminal else self._tables
 
     def to_local(self, state: State) -> tuple[int, ...] | None:
         """The local values (in :attr:`query_vars` order) of a global group state, or
@@ -775,6 +810,235 @@ class ParticleLocalView:
         return local
 
 
+class PairwiseTables:
+    """The bounded game of a group of particles, solved in closed form for ``k <= 2``
+    (the built-in collision predicate only), as the tables of every group of every size.
+
+    Why it is exact. Positions move with the *old* velocity, so the successor positions
+    of a state do not depend on the action, and safety only reads positions. Write
+    ``B = p + Δ(v)`` for the cell differences a pair can have one step after relative
+    cell ``p`` with velocity cells ``v`` (``Δ``: the second agent's offsets minus the
+    first's, :meth:`CellModel.offsets`). Then, at ``j = k - t`` steps to go:
+
+    - ``j = 1``: every joint action is safe iff ``p`` and every point of ``B`` are safe
+      (the last action cannot change where the agents are one step later);
+    - ``j = 2``: joint action ``(a, b)`` is safe iff ``p`` and ``B`` are safe and so is
+      ``B + Δ(V)``, ``V`` the velocity cells the agents can have after ``(a, b)``
+      (:attr:`CellModel.vsucc`): the hull, per axis, of the offsets' differences over
+      ``V`` (offsets are monotone in the velocity cell, so the union of the boxes is
+      their hull). A box is safe iff its point nearest ``(0, 0)`` is (the collision
+      predicate is monotone in ``|dx|`` and ``|dy|``).
+
+    Both conditions are conjunctions over the pairs of the group of constraints on one
+    pair each, and the successors are products over agents, so a joint action of a group
+    is safe iff each pair's actions are safe for that pair: the group's tables are the
+    pairs' tables (no game over the group is built). For ``k >= 3`` an intermediate
+    choice couples the pairs and the shields synthesize the game (no tables here).
+    Tested against the synthesized k-step shields on sampled pairs and triples.
+    """
+
+    def __init__(self, model: CellModel, k: int) -> None:
+        if not 1 <= k <= 2:
+            raise ShieldError(f"closed-form particle tables exist for k <= 2 only, not k = {k}")
+        self.model = model
+        self.k = k
+        self.actions = model.actions
+        self._pairs: dict[tuple, frozenset[tuple[int, int]]] = {}
+        self._hull: dict[tuple[Range, Range], Range] = {}
+        self._supports: dict[frozenset, Supports] = {}
+
+    def supports(self, ok: frozenset[tuple[int, int]]) -> Supports:
+        """``ok`` as :data:`Supports` (memoised)."""
+        hit = self._supports.get(ok)
+        if hit is None:
+            fwd: dict[int, set[int]] = {}
+            bwd: dict[int, set[int]] = {}
+            for a, b in ok:
+                fwd.setdefault(a, set()).add(b)
+                bwd.setdefault(b, set()).add(a)
+            hit = (
+                {a: frozenset(v) for a, v in fwd.items()},
+                {b: frozenset(v) for b, v in bwd.items()},
+            )
+            if len(self._supports) >= 1 << 14:
+                self._supports.clear()
+            self._supports[ok] = hit
+        return hit
+
+    def _delta(self, j0: int, j1: int) -> Range:
+        o0, o1 = self.model.offsets[j0], self.model.offsets[j1]
+        return (o1[0] - o0[1], o1[1] - o0[0])
+
+    def _delta_hull(self, r0: Range, r1: Range) -> Range:
+        """The hull of ``Δ`` over velocity cells ``r0`` (first agent) and ``r1`` (second)."""
+        key = (r0, r1)
+        hit = self._hull.get(key)
+        if hit is None:
+            ds = [
+                self._delta(j0, j1)
+                for j0 in range(r0[0], r0[1] + 1)
+                for j1 in range(r1[0], r1[1] + 1)
+            ]
+            hit = self._hull[key] = (min(d[0] for d in ds), max(d[1] for d in ds))
+        return hit
+
+    def _box_safe(self, bx: Range, by: Range) -> bool:
+        cx = 0 if bx[0] <= 0 <= bx[1] else min(abs(bx[0]), abs(bx[1]))
+        cy = 0 if by[0] <= 0 <= by[1] else min(abs(by[0]), abs(by[1]))
+        return not self.model.collide(cx, cy)
+
+    def pair(self, j: int, p: tuple[int, int], v0: tuple[int, int], v1: tuple[int, int]):  # noqa: ANN201
+        """The safe ``(a, b)`` of a pair at relative cell ``p`` with velocity cells
+        ``v0``, ``v1``, ``j`` steps before the horizon (memoised)."""
+        key = (j, p, v0, v1)
+        hit = self._pairs.get(key)
+        if hit is not None:
+            return hit
+        m = self.model
+        dx, dy = self._delta(v0[0], v1[0]), self._delta(v0[1], v1[1])
+        bx, by = (p[0] + dx[0], p[0] + dx[1]), (p[1] + dy[0], p[1] + dy[1])
+        acts = self.actions
+        if m.collide(*p) or not self._box_safe(bx, by):
+            hit = frozenset()
+        elif j == 1:
+            hit = frozenset(itertools.product(acts, acts))
+        else:
+            ok = []
+            for a in acts:
+                (ax, ay) = m.vsucc[(v0[0], v0[1], a)]
+                for b in acts:
+                    (cx, cy) = m.vsucc[(v1[0], v1[1], b)]
+                    hx, hy = self._delta_hull(ax, cx), self._delta_hull(ay, cy)
+                    if self._box_safe(
+                        (bx[0] + hx[0], bx[1] + hx[1]), (by[0] + hy[0], by[1] + hy[1])
+                    ):
+                        ok.append((a, b))
+            hit = frozenset(ok)
+        if len(self._pairs) >= 1 << 18:
+            self._pairs.clear()
+        self._pairs[key] = hit
+        return hit
+
+
+class GroupTables:
+    """:class:`PairwiseTables` for one group size, queried at a local group state (the
+    flat ``x0, y0, vx0, vy0, x1, ...`` of :meth:`ParticleLocalView.to_local`): the
+    ``explicit tables`` of :mod:`mbds_formal.shields.local`."""
+
+    def __init__(self, tables: PairwiseTables, size: int) -> None:
+        self.tables = tables
+        self.k = tables.k
+        self.size = size
+        self.pairs = list(itertools.combinations(range(size), 2))
+        self._options: dict[tuple, tuple[frozenset[int], ...]] = {}
+        self._last: tuple[tuple, dict[tuple[int, int], frozenset]] | None = None
+
+    def _constraints(self, t: int, local: tuple) -> dict[tuple[int, int], frozenset]:
+        """The pairs' tables at ``local``, time ``t``, leaving out the pairs that allow
+        every joint action (they constrain nothing)."""
+        if self._last is not None and self._last[0] == (t, local):
+            return self._last[1]  # a decision asks many candidates at one state
+        j = self.k - t
+        ag = [local[4 * i : 4 * i + 4] for i in range(self.size)]
+        every = len(self.tables.actions) ** 2
+        cons = {}
+        for i, n in self.pairs:
+            ok = self.tables.pair(
+                j,
+                (ag[n][0] - ag[i][0], ag[n][1] - ag[i][1]),
+                (ag[i][2], ag[i][3]),
+                (ag[n][2], ag[n][3]),
+            )
+            if len(ok) < every:
+                cons[(i, n)] = ok
+        self._last = ((t, local), cons)
+        return cons
+
+    def safe(self, t: int, local: tuple, joint: JointAction) -> bool:
+        """Whether every pair of the group may take its part of ``joint``."""
+        for (i, n), ok in self._constraints(t, local).items():
+            if (joint[i], joint[n]) not in ok:
+                return False
+        return True
+
+    def _pruned(self, t: int, local: tuple) -> tuple[list[set[int]], dict, bool]:
+        cons = self._constraints(t, local)
+        doms = [set(self.tables.actions) for _ in range(self.size)]
+        sup = {e: self.tables.supports(ok) for e, ok in cons.items()}
+        return doms, sup, _arc_consistent(doms, sup)
+
+    def candidates(self, t: int, local: tuple) -> tuple[frozenset[int], ...]:
+        """Per agent, a superset of :meth:`options` (arc consistency over the pairs: every
+        action of a safe joint action survives it); all empty if it proves there is none."""
+        doms, _sup, ok = self._pruned(t, local)
+        if not ok:
+            return tuple(frozenset() for _ in doms)
+        return tuple(frozenset(d) for d in doms)
+
+    def options(self, t: int, local: tuple) -> tuple[frozenset[int], ...]:
+        """Per agent, the actions it has in some safe joint action (exact: a search over
+        the pairs' constraints, pruned by arc consistency; memoised)."""
+        key = (t, local)
+        hit = self._options.get(key)
+        if hit is not None:
+            return hit
+        doms, sup, ok = self._pruned(t, local)
+        out = []
+        for i in range(self.size):
+            mine = set()
+            for a in sorted(doms[i]) if ok else []:
+                trial = [set(d) for d in doms]
+                trial[i] = {a}
+                if _satisfiable(trial, sup):
+                    mine.add(a)
+            out.append(frozenset(mine))
+        hit = tuple(out)
+        if len(self._options) >= 1 << 14:
+            self._options.clear()
+        self._options[key] = hit
+        return hit
+
+
+Supports = tuple[dict[int, frozenset[int]], dict[int, frozenset[int]]]
+"""A pair table as, per action of the first agent, the second's actions allowed with it,
+and the reverse."""
+
+
+def _arc_consistent(doms: list[set[int]], sup: dict[tuple[int, int], Supports]) -> bool:
+    """Prune ``doms`` to arc consistency (in place); ``False`` if a domain empties."""
+    none: frozenset[int] = frozenset()
+    changed = True
+    while changed:
+        changed = False
+        for (i, n), (fwd, bwd) in sup.items():
+            di, dn = doms[i], doms[n]
+            keep_i = {a for a in di if not fwd.get(a, none).isdisjoint(dn)}
+            keep_n = {b for b in dn if not bwd.get(b, none).isdisjoint(keep_i)}
+            if len(keep_i) != len(di) or len(keep_n) != len(dn):
+                doms[i], doms[n] = keep_i, keep_n
+                changed = True
+            if not keep_i or not keep_n:
+                return False
+    return all(doms)
+
+
+def _satisfiable(doms: list[set[int]], sup: dict[tuple[int, int], Supports]) -> bool:
+    """Whether one action per agent from ``doms`` meets every pair constraint
+    (backtracking with arc consistency at every choice)."""
+    if not _arc_consistent(doms, sup):
+        return False
+    free = [i for i, d in enumerate(doms) if len(d) > 1]
+    if not free:
+        return True
+    i = free[0]
+    for a in sorted(doms[i]):
+        trial = [set(d) for d in doms]
+        trial[i] = {a}
+        if _satisfiable(trial, sup):
+            return True
+    return False
+
+
 class ParticleLocalizer:
     """Builds the :class:`ParticleLocalView` of groups for look-ahead ``k`` (cached)."""
 
@@ -783,6 +1047,8 @@ class ParticleLocalizer:
         self.model = base.model
         self.k = k
         self._views: dict[tuple[Group, State], ParticleLocalView] = {}
+        self.pairwise = PairwiseTables(self.model, k) if k <= 2 else None
+        self._tables: dict[int, GroupTables] = {}
 
     def view(self, group: Group, state: State) -> ParticleLocalView:
         hit = self._views.get((group, state))
@@ -801,7 +1067,12 @@ class ParticleLocalizer:
         anchor = tuple(rel)
         qv = tuple(n for i in range(len(group)) for n, _ in local.state_variables(i))
         memory = _MEMORY_BY_SIZE[min(len(group), len(_MEMORY_BY_SIZE)) - 1]
-        view = ParticleLocalView(local, (self.k, anchor), (ox, oy), anchor, qv, memory)
+        tables = None
+        if self.pairwise is not None:
+            tables = self._tables.get(len(group))
+            if tables is None:
+                tables = self._tables[len(group)] = GroupTables(self.pairwise, len(group))
+        view = ParticleLocalView(local, (self.k, anchor), (ox, oy), anchor, qv, memory, {}, tables)
         if len(self._views) >= 1 << 14:
             self._views.clear()
         self._views[(group, state)] = view

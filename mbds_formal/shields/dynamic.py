@@ -21,6 +21,12 @@ Every step, :class:`DynamicShielding`
 4. *shields*: each group's shield replaces its unsafe proposals (nearest safe
    joint action, see :func:`mbds_formal.shields.kstep.nearest`).
 
+A group that carries no obligation may get a shield that needs no synthesis
+(:meth:`~mbds_formal.shields.local.GroupShieldFactory.build_free`: a lone agent on an
+abstraction whose built-in predicate is pairwise, or the view's explicit tables) with
+the same safe joint actions; those are kept in :attr:`DynamicShielding.free`, the
+synthesized ones in :attr:`DynamicShielding.shields`.
+
 A group shield carries exactly the obligations whose agents all lie in the group
 (:meth:`~mbds_formal.shields.obligations.CompiledSpec.carried`), plus the
 abstraction's own predicate. Why no obligation is lost: an obligation whose
@@ -48,7 +54,12 @@ from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.spec import Spec
 from mbds_formal.shields.interface import EVERY, Capabilities
 from mbds_formal.shields.kstep import check_duration
-from mbds_formal.shields.local import GroupShield, GroupShieldFactory
+from mbds_formal.shields.local import (
+    AnyGroupShield,
+    GroupShield,
+    GroupShieldFactory,
+    LightShield,
+)
 from mbds_formal.shields.obligations import (
     CompiledSpec,
     Memory,
@@ -107,7 +118,7 @@ class ObligationWatch:
             return {}
         return {o.index: q for o, q in zip(self.obligations, self.tracker.memory, strict=True)}
 
-    def memory_of(self, gs: GroupShield) -> Memory:
+    def memory_of(self, gs: AnyGroupShield) -> Memory:
         """The automaton states of a group shield's monitors, in its order."""
         if not gs.monitors:
             return ()
@@ -261,7 +272,9 @@ class DynamicShielding(GroupSchemeSnapshots):
         backend: BDD backend.
 
     Attributes:
-        shields: ``group -> (GroupShield, t)``: the current shield set, ``t`` steps old.
+        shields: ``group -> (GroupShield, t)``: the current synthesized shields, ``t`` steps old.
+        free: ``group -> (shield, t)``: the groups whose shields need no synthesis
+            (:meth:`~mbds_formal.shields.local.GroupShieldFactory.build_free`).
         merges, splits, recomputes: shields built for a merged group, a split group,
             or a group that is new, expired or escaped its shield.
         interventions: agent actions replaced so far.
@@ -313,6 +326,7 @@ class DynamicShielding(GroupSchemeSnapshots):
             abstraction, k, terminal=terminal, cache=cache, backend=backend, spec=compiled
         )
         self.shields: dict[Group, tuple[GroupShield, int]] = {}
+        self.free: dict[Group, tuple[LightShield, int]] = {}
         self.merges = self.splits = self.recomputes = self.interventions = 0
 
     # ------------------------------------------------------------ observation
@@ -328,16 +342,18 @@ class DynamicShielding(GroupSchemeSnapshots):
 
     def shield_set(self) -> list[tuple[Group, int]]:
         """The current groups and each shield's remaining duration (steps)."""
-        return [(g, self.duration - t) for g, (_gs, t) in sorted(self.shields.items())]
+        return [(g, self.duration - t) for g, (_gs, t) in sorted(self._current())]
 
     def counters(self) -> dict[str, int]:
-        """Merges, splits, recomputes, cache hits, syntheses and interventions so far."""
+        """Merges, splits, recomputes, cache hits, syntheses, shields built without synthesis
+        (``explicit``) and interventions so far."""
         return {
             "merges": self.merges,
             "splits": self.splits,
             "recomputes": self.recomputes,
             "cache_hits": self.cache_hits,
             "synthesized": self.synthesized,
+            "explicit": self.factory.explicit,
             "interventions": self.interventions,
         }
 
@@ -361,17 +377,22 @@ class DynamicShielding(GroupSchemeSnapshots):
     def _reconstruct(self, state: State) -> None:
         self.watch.read(state)
         groups = self.clusters(state)
-        old = self.shields
+        old: dict[Group, tuple[AnyGroupShield, int]] = {**self.shields, **self.free}
         owner = {a: g for g in old for a in g}
         memory = self.watch.memory()
         new: dict[Group, tuple[GroupShield, int]] = {}
+        free: dict[Group, tuple[LightShield, int]] = {}
         for g in groups:
             mine = tuple(state[i] for i in g)
             hit = old.get(g)
             if hit is not None:
                 gs, t = hit
                 if t < self.duration and gs.covers(t, mine, self.watch.memory_of(gs)):
-                    new[g] = hit  # same group, not expired, still covered: reuse
+                    # same group, not expired, still covered: reuse
+                    if not isinstance(gs, GroupShield):
+                        free[g] = (gs, t)
+                    else:
+                        new[g] = (gs, t)
                     continue
                 self.recomputes += 1  # expired or escaped
             else:
@@ -382,8 +403,27 @@ class DynamicShielding(GroupSchemeSnapshots):
                     self.splits += 1
                 else:
                     self.recomputes += 1
-            new[g] = (self.factory.build(g, mine, memory), 0)
+            lone = self.factory.build_free(g, mine)
+            if lone is not None:
+                free[g] = (lone, 0)
+            else:
+                new[g] = (self.factory.build(g, mine, memory), 0)
         self.shields = new
+        self.free = free
+
+    def _current(self) -> list[tuple[Group, tuple[AnyGroupShield, int]]]:
+        """Every group's shield and age: the synthesized ones and the free ones."""
+        return [*self.shields.items(), *self.free.items()]
+
+    def snapshot(self) -> tuple:
+        """The current shields (synthesized and free, with their ages) and the automaton
+        states (hashable)."""
+        return (*super().snapshot(), tuple(sorted(self.free.items())))
+
+    def restore(self, snap: tuple) -> None:
+        """Go back to a :meth:`snapshot`."""
+        super().restore(snap[:3])
+        self.free = dict(snap[3])
 
     def reset(self, state: State) -> None:
         """Start an episode in ``state``: one shield per initial group.
@@ -393,6 +433,7 @@ class DynamicShielding(GroupSchemeSnapshots):
         """
         state = self._check(state)
         self.shields = {}
+        self.free = {}
         if not self.abstraction.is_safe(state):
             raise ShieldError(f"initial state {state} is not safe")
         self.watch.reset(state)
@@ -413,12 +454,13 @@ class DynamicShielding(GroupSchemeSnapshots):
             raise ShieldError(f"a joint action of {len(proposed)} actions for {len(state)} agents")
         self._reconstruct(state)
         out = list(proposed)
-        for g, (gs, t) in self.shields.items():
+        for g, (gs, t) in self._current():
             prop = tuple(proposed[i] for i in g)
             mine = tuple(state[i] for i in g)
             for i, a in zip(g, gs.decide(t, mine, prop, self.watch.memory_of(gs)), strict=True):
                 out[i] = a
         self.shields = {g: (gs, t + 1) for g, (gs, t) in self.shields.items()}
+        self.free = {g: (fs, t + 1) for g, (fs, t) in self.free.items()}
         self.watch.pending = True
         flags = tuple(p != a for p, a in zip(proposed, out, strict=True))
         self.interventions += sum(flags)
@@ -439,7 +481,7 @@ class DynamicShielding(GroupSchemeSnapshots):
         state = self._check(state)
         self._reconstruct(state)
         out: list[frozenset[int]] = [frozenset()] * len(state)
-        for g, (gs, t) in self.shields.items():
+        for g, (gs, t) in self._current():
             mine = tuple(state[i] for i in g)
             sets = gs.safe_actions(t, mine, self.watch.memory_of(gs))
             if not all(sets):

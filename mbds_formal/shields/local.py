@@ -11,15 +11,34 @@ the local game depends on: the view's key, the carried obligations and their
 automaton states, and — only when an obligation is not translation invariant,
 or mentions agents by number — the view's absolute position and the group.
 
+Two optional, generic shortcuts, each taken only where the abstraction vouches that it
+gives the same shield:
+
+- *lone agents*: an abstraction with ``lone_agent_free = True`` declares that its
+  built-in predicate constrains pairs of agents only and that a lone agent's local
+  successors stay in its view, so the k-step game of a group of one agent carrying no
+  obligation allows every action. :meth:`GroupShieldFactory.build_free` then returns a
+  :class:`FreeGroupShield` instead of synthesizing that game.
+- *explicit tables*: a local view may offer ``explicit_tables(terminal)``: the bounded
+  game of its group solved by the abstraction itself, exactly (an
+  :class:`ExplicitTables`), or ``None`` where it has no closed form. For a group that
+  carries no obligation, :meth:`GroupShieldFactory.build_free` then returns an
+  :class:`ExplicitGroupShield` on them instead of synthesizing the product game: the
+  same safe joint actions, at a cost that does not grow with the game (the particle
+  worlds solve groups pairwise, :class:`~mbds_formal.envs.particle_abstraction.PairwiseTables`).
+
 Nothing here names a concrete abstraction: the gridworld's local views live in
-:mod:`mbds_formal.envs.gridworld_local`.
+:mod:`mbds_formal.envs.gridworld_local`, the particle worlds' in
+:mod:`mbds_formal.envs.particle_abstraction`.
 """
 
 from __future__ import annotations
 
+import itertools
 import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from mbds_formal.envs.abstraction import (
     Group,
@@ -39,7 +58,14 @@ from mbds_formal.shields.kstep import (
 from mbds_formal.shields.obligations import CompiledSpec, Memory, Obligation
 from mbds_formal.symbolic.backend import BackendName, BDDNode
 
-__all__ = ["GroupShield", "GroupShieldFactory", "ENUMERATE_UP_TO"]
+__all__ = [
+    "GroupShield",
+    "FreeGroupShield",
+    "ExplicitGroupShield",
+    "ExplicitTables",
+    "GroupShieldFactory",
+    "ENUMERATE_UP_TO",
+]
 
 Query = tuple[tuple, Memory]
 """What a table lookup is keyed on: the query variables' values and the automaton states."""
@@ -236,6 +262,163 @@ class GroupShield:
         return hit
 
 
+@dataclass(frozen=True)
+class FreeGroupShield:
+    """The shield of a lone agent that carries no obligation, on an abstraction with
+    ``lone_agent_free`` (module docstring): every action is safe at every state and time
+    ``t < k``, so nothing is synthesized. Same queries as :class:`GroupShield`.
+
+    Attributes:
+        group: the agent (a group of one).
+        anchor: the group state it was made at.
+        k: the look-ahead (the shield answers for ``t < k``).
+        actions: the agent's actions, in the abstraction's order.
+    """
+
+    group: Group
+    anchor: State
+    k: int
+    actions: tuple[int, ...]
+    monitors: tuple[int, ...] = ()
+
+    @property
+    def obligations(self) -> list[Obligation]:
+        """None: a free shield carries no obligation."""
+        return []
+
+    def _check_t(self, t: int) -> None:
+        if not 0 <= t < self.k:
+            raise ShieldError(f"shield time {t} outside 0..{self.k - 1}: the shield has expired")
+
+    def covers(self, t: int, state: State, memory: Memory = ()) -> bool:
+        """Every state, at every time ``t < k``."""
+        return 0 <= t < self.k
+
+    def allowed(self, t: int, state: State, memory: Memory = ()) -> frozenset[JointAction]:
+        """Every action."""
+        self._check_t(t)
+        return frozenset((a,) for a in self.actions)
+
+    def decide(
+        self, t: int, state: State, proposal: JointAction, memory: Memory = ()
+    ) -> JointAction:
+        """The proposal (an action outside the agent's actions: its first action)."""
+        self._check_t(t)
+        proposal = tuple(proposal)
+        if len(proposal) == 1 and proposal[0] in self.actions:
+            return proposal
+        return (self.actions[0],)
+
+    def safe_actions(self, t: int, state: State, memory: Memory = ()) -> tuple[frozenset[int], ...]:
+        """Every action."""
+        self._check_t(t)
+        return (frozenset(self.actions),)
+
+
+class ExplicitTables(Protocol):
+    """A group's k-step tables solved by its abstraction (module docstring), at the local
+    states of the view (:meth:`~mbds_formal.envs.abstraction.LocalView.to_local`) and
+    times ``t < k``: exactly the safe joint actions of the synthesized shield."""
+
+    k: int
+
+    def safe(self, t: int, local: tuple, joint: JointAction) -> bool:
+        """Whether ``joint`` is a safe joint action of the group at ``local``, time ``t``."""
+        ...
+
+    def options(self, t: int, local: tuple) -> tuple[frozenset[int], ...]:
+        """Per agent, the actions it has in some safe joint action (all empty: none)."""
+        ...
+
+    def candidates(self, t: int, local: tuple) -> tuple[frozenset[int], ...]:
+        """Per agent, a cheap superset of :meth:`options` (an empty one: no safe joint
+        action); decisions search only these."""
+        ...
+
+
+@dataclass(frozen=True)
+class ExplicitGroupShield:
+    """A group shield answered from :class:`ExplicitTables` (module docstring), with the
+    queries of :class:`GroupShield`; valid at every state of the view's ranges.
+
+    Attributes:
+        group, anchor: as :class:`GroupShield`.
+        view: the local view (its ``to_local`` maps global group states).
+        tables: the view's explicit tables.
+        ranks: per agent, action -> its position in the agent's action list.
+    """
+
+    group: Group
+    anchor: State
+    view: LocalView = field(compare=False)
+    tables: ExplicitTables = field(compare=False)
+    ranks: tuple[dict[int, int], ...] = field(compare=False)
+    monitors: tuple[int, ...] = ()
+
+    @property
+    def obligations(self) -> list[Obligation]:
+        """None: explicit tables are for the built-in predicate only."""
+        return []
+
+    def _local(self, t: int, state: State) -> tuple:
+        if not 0 <= t < self.tables.k:
+            raise ShieldError(
+                f"shield time {t} outside 0..{self.tables.k - 1}: the shield has expired"
+            )
+        local = self.view.to_local(tuple(state))
+        if local is None:
+            raise ShieldError(f"group {self.group} left its shield's region")
+        return local
+
+    def covers(self, t: int, state: State, memory: Memory = ()) -> bool:
+        """Whether ``t < k`` and the state lies in the view's ranges."""
+        return 0 <= t < self.tables.k and self.view.to_local(tuple(state)) is not None
+
+    def allowed(self, t: int, state: State, memory: Memory = ()) -> frozenset[JointAction]:
+        """Every safe joint action (enumerated over the agents' options)."""
+        local = self._local(t, state)
+        opts = self.tables.options(t, local)
+        return frozenset(
+            j
+            for j in itertools.product(*(sorted(o) for o in opts))
+            if self.tables.safe(t, local, j)
+        )
+
+    def decide(
+        self, t: int, state: State, proposal: JointAction, memory: Memory = ()
+    ) -> JointAction:
+        """The proposal if safe, else the nearest safe joint action (:func:`nearest`, over
+        the agents' candidates: the same answer as over every action).
+
+        Raises:
+            ShieldError: the group left the view's ranges, or no joint action is safe.
+        """
+        local = self._local(t, state)
+        proposal = tuple(proposal)
+        if self.tables.safe(t, local, proposal):
+            return proposal
+        opts = self.tables.candidates(t, local)
+        if not all(opts):
+            raise ShieldError(f"no safe joint action for group {self.group} at step {t}")
+        # candidates from the candidates only (and the proposal's own actions, which the
+        # search keeps in place): the same answer as over every action, fewer tests
+        ranks = [
+            {a: r for a, r in rk.items() if a in o or a == p}
+            for rk, o, p in zip(self.ranks, opts, proposal, strict=True)
+        ]
+        return nearest(proposal, lambda j: self.tables.safe(t, local, j), ranks)
+
+    def safe_actions(self, t: int, state: State, memory: Memory = ()) -> tuple[frozenset[int], ...]:
+        """Per agent, the actions that occur in some safe joint action."""
+        return self.tables.options(t, self._local(t, state))
+
+
+LightShield = FreeGroupShield | ExplicitGroupShield
+"""A group shield that needs no synthesis (module docstring)."""
+
+AnyGroupShield = GroupShield | FreeGroupShield | ExplicitGroupShield
+"""What a group-shielding scheme holds per group."""
+
 ENUMERATE_UP_TO = 2
 """Groups up to this size decide from the enumerated safe joint actions (cached per state);
 larger groups test candidates against the BDD (a fresh state's 3^4 .. 5^4 safe joint actions
@@ -262,7 +445,8 @@ class GroupShieldFactory:
             abstraction's built-in predicate only).
 
     Attributes:
-        synthesized: shields actually synthesized; ``cache_hits``: shields served from cache.
+        synthesized: shields actually synthesized; ``cache_hits``: shields served from cache;
+        ``explicit``: shields that needed no synthesis (:meth:`build_free`).
     """
 
     def __init__(
@@ -289,6 +473,7 @@ class GroupShieldFactory:
         self._carried: dict[Group, list[Obligation]] = {}
         self.synthesized = 0
         self.cache_hits = 0
+        self.explicit = 0
 
     def carried(self, group: Group) -> list[Obligation]:
         """The obligations a shield of ``group`` carries (memoised per group)."""
@@ -296,6 +481,27 @@ class GroupShieldFactory:
         if hit is None:
             hit = self._carried[group] = [] if self.spec is None else self.spec.carried(group)
         return hit
+
+    def build_free(self, group: Group, state: State) -> LightShield | None:
+        """A shield of ``group`` that needs no synthesis (module docstring), if the group
+        carries no obligation: a :class:`FreeGroupShield` for a lone agent on an
+        abstraction with ``lone_agent_free``, an :class:`ExplicitGroupShield` where the
+        view offers explicit tables; else ``None``. Counted in :attr:`explicit` (neither
+        in :attr:`synthesized` nor in :attr:`cache_hits`)."""
+        group, state = tuple(group), tuple(state)
+        if self.carried(group):
+            return None
+        if len(group) == 1 and getattr(self.abstraction, "lone_agent_free", False):
+            self.explicit += 1
+            return FreeGroupShield(group, state, self.k, tuple(self.abstraction.actions(group[0])))
+        view = self.abstraction.local_view(group, state, self.k)
+        hook = getattr(view, "explicit_tables", None)
+        tables = hook(self.terminal) if callable(hook) else None
+        if tables is None or tables.k != self.k:
+            return None
+        self.explicit += 1
+        ranks = tuple({a: r for r, a in enumerate(self.abstraction.actions(i))} for i in group)
+        return ExplicitGroupShield(group, state, view, tables, ranks)
 
     def build(
         self, group: Group, state: State, memory: Mapping[int, int] | None = None
