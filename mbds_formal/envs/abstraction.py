@@ -214,6 +214,13 @@ class LocalizableAbstraction(FiniteAbstraction, Protocol):
     means "their k-step reachable sets can touch". ``min_cluster_radius``: the smallest
     radius at which agents of different groups cannot violate the built-in predicate
     in one step. ``local_view(group, state, k)``: the group's :class:`LocalView`.
+
+    Optional (read by :mod:`mbds_formal.shields.local`, absent means "no"):
+    ``lone_agent_free = True`` declares that a group of one agent carrying no obligation
+    can take every action (the built-in predicate is pairwise: the particle worlds);
+    a view's ``explicit_tables(terminal)`` may return the bounded game in closed form
+    (``shields.local.ExplicitTables``) or ``None``, so that no game is synthesized (the
+    particle worlds at ``k <= 2``). The gridworld offers neither.
     """
 
     min_cluster_radius: int
