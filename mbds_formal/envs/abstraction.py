@@ -42,6 +42,7 @@ from __future__ import annotations
 from collections.abc import Hashable, Sequence
 from typing import Protocol, TypeAlias, runtime_checkable
 
+from mbds_formal.errors import ShieldError
 from mbds_formal.ltl.ast import Domain
 from mbds_formal.symbolic.backend import BDDNode
 from mbds_formal.symbolic.context import StateBDD, SymbolicContext, Valuation, Value
@@ -62,6 +63,8 @@ __all__ = [
     "project",
     "joint_actions",
     "declare_group",
+    "check_step",
+    "check_proposition",
 ]
 
 AgentId: TypeAlias = int
@@ -266,3 +269,28 @@ def joint_actions(abstraction: FiniteAbstraction, group: Group | None = None) ->
 
     g = all_agents(abstraction) if group is None else group
     return [tuple(a) for a in itertools.product(*(abstraction.actions(i) for i in g))]
+
+
+def check_step(state: State, joint_action: JointAction, group: Group) -> None:
+    """Refuse a state or joint action whose length is not the group's.
+
+    Raises:
+        ShieldError: the lengths differ.
+    """
+    if len(state) != len(group) or len(joint_action) != len(group):
+        raise ShieldError(
+            f"state/joint action of length {len(state)}/{len(joint_action)} "
+            f"for a group of {len(group)} agents"
+        )
+
+
+def check_proposition(name: Proposition, known: Sequence[Proposition], group: Group) -> None:
+    """Refuse a proposition the abstraction does not label ``group``'s states with.
+
+    Raises:
+        ShieldError: ``name`` is not in ``known`` (the message lists them).
+    """
+    if name not in known:
+        raise ShieldError(
+            f"unknown proposition {name!r} for group {group}: expected one of {', '.join(known)}"
+        )

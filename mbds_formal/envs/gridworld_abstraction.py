@@ -29,6 +29,8 @@ from mbds_formal.envs.abstraction import (
     Proposition,
     State,
     VariableDecl,
+    check_proposition,
+    check_step,
     declare_group,
 )
 from mbds_formal.envs.gridworld_maps import Cell, GridMap
@@ -154,11 +156,7 @@ class GridworldAbstraction:
         self, state: State, joint_action: JointAction, group: Group | None = None
     ) -> set[State]:
         g = self._group(group)
-        if len(state) != len(g) or len(joint_action) != len(g):
-            raise ShieldError(
-                f"state/joint action of length {len(state)}/{len(joint_action)} "
-                f"for a group of {len(g)} agents"
-            )
+        check_step(state, joint_action, g)
         return {
             tuple((self._move[int(s[0])][a],) for s, a in zip(state, joint_action, strict=True))
         }
@@ -312,11 +310,7 @@ class GridworldAbstraction:
             ShieldError: an unknown proposition, or one about agents outside the group.
         """
         g = self._group(group)
-        if name not in self.propositions(g):
-            raise ShieldError(
-                f"unknown proposition {name!r} for group {g}: "
-                f"expected one of {', '.join(self.propositions(g))}"
-            )
+        check_proposition(name, self.propositions(g), g)
         self.declare(ctx, g)
         if name == "collision":
             u = ctx.bdd.false

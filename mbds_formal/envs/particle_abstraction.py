@@ -67,6 +67,8 @@ from mbds_formal.envs.abstraction import (
     Proposition,
     State,
     VariableDecl,
+    check_proposition,
+    check_step,
     declare_group,
 )
 from mbds_formal.envs.particles import (
@@ -428,11 +430,7 @@ class _Cells:
         self, state: State, joint_action: JointAction, group: Group | None = None
     ) -> set[State]:
         g = self._group(group)
-        if len(state) != len(g) or len(joint_action) != len(g):
-            raise ShieldError(
-                f"state/joint action of length {len(state)}/{len(joint_action)} "
-                f"for a group of {len(g)} agents"
-            )
+        check_step(state, joint_action, g)
         per = [
             self._agent_successors(i, s, int(a))
             for i, s, a in zip(g, state, joint_action, strict=True)
@@ -517,11 +515,7 @@ class _Cells:
             ShieldError: an unknown proposition, or one about agents outside the group.
         """
         g = self._group(group)
-        if name not in self.propositions(g):
-            raise ShieldError(
-                f"unknown proposition {name!r} for group {g}: "
-                f"expected one of {', '.join(self.propositions(g))}"
-            )
+        check_proposition(name, self.propositions(g), g)
         self.declare(ctx, g)
         if name == "collision":
             u = ctx.bdd.false
