@@ -37,7 +37,10 @@ from mbds_formal.errors import ExperimentError
 
 __all__ = ["MPE_SCHEMES", "SpreadOut", "make_env", "make_scheme", "run_mpe_bench", "main"]
 
-MPE_SCHEMES = ("dynamic", "cbf", "none")
+MPE_SCHEMES = ("dynamic", "dynamic-plain", "cbf", "none")
+"""``dynamic``: dynamic shielding with the brake fallback (``terminal=True``, the default of
+``mbds simulate --env``); ``dynamic-plain``: the paper's plain k-step game (no terminal
+condition), which can reach a state with no safe action; ``cbf``; ``none``."""
 K = 2
 DURATION = 1
 EXTENT = 16.0
@@ -96,7 +99,11 @@ def make_scheme(name: str, env: Any) -> Any:
     if name == "dynamic":
         from mbds_formal.shields.dynamic import DynamicShielding
 
-        return DynamicShielding(env.abstraction, K, duration=DURATION)
+        return DynamicShielding(env.abstraction, K, duration=DURATION, terminal=True)
+    if name == "dynamic-plain":
+        from mbds_formal.shields.dynamic import DynamicShielding
+
+        return DynamicShielding(env.abstraction, K, duration=DURATION, terminal=False)
     if name == "cbf":
         if not cbf_available():
             raise ExperimentError("the CBF filter (shields/cbf.py, CBFFilter.for_env) is missing")
@@ -169,9 +176,13 @@ def run_mpe_bench(
     steps: int = 25,
     adversarial_episodes: int = 8,
     seed: int = 0,
+    agent_steps: int = 0,
     on_row: Callable[[Row, int, int], None] | None = None,
 ) -> tuple[list[Row], list[str]]:
-    """Every (proposals, N, scheme) row; returns the rows and notes (a skipped column)."""
+    """Every (proposals, N, scheme) row; returns the rows and notes (a skipped column).
+
+    ``agent_steps``: a random-proposals row runs at least ``ceil(agent_steps / (N steps))``
+    episodes (at least ``episodes``), so every row reaches that many agent-steps."""
     notes = []
     if "cbf" in schemes and not cbf_available():
         schemes = tuple(s for s in schemes if s != "cbf")
@@ -180,6 +191,8 @@ def run_mpe_bench(
     rows: list[Row] = []
     for p, n, s in cells:
         eps = episodes if p == "random" else adversarial_episodes
+        if p == "random" and agent_steps:
+            eps = max(eps, math.ceil(agent_steps / (n * steps)))
         row = run_row(s, n, p, episodes=eps, steps=steps, seed=seed)
         rows.append(row)
         if on_row is not None:
@@ -190,7 +203,9 @@ def run_mpe_bench(
 def format_markdown(rows: list[Row], notes: list[str], *, seconds: float) -> str:
     head = (
         f"`spread_v0`, brake on, resolutions 0.05 / 0.25, clearance 0.01; dynamic: k = {K}, "
-        f"duration = {DURATION}; CBF: `CBFFilter.for_env` defaults; agents spawned in "
+        f"duration = {DURATION}, with the brake fallback (terminal condition); dynamic-plain: "
+        "the same without it (the paper's plain k-step game); CBF: `CBFFilter.for_env` "
+        "defaults; agents spawned in "
         "[-s, s]^2, s = max(1, 0.18 sqrt(N(N-1))) (sparse). Shield ms/step: the scheme's time "
         "per env step (abstraction and `step`). Collisions: pairs nearer than the radius sum "
         "after a step (env physics). No safe action: episodes in which dynamic shielding found "
@@ -209,7 +224,7 @@ def format_markdown(rows: list[Row], notes: list[str], *, seconds: float) -> str
     for r in rows:
         ms = "—" if r.scheme == "none" else f"{r.ms_per_step:.3f}"
         per = "—" if r.scheme == "none" else f"{r.ms_per_step / r.n:.4f}"
-        nsa = str(r.no_safe_action) if r.scheme == "dynamic" else "—"
+        nsa = str(r.no_safe_action) if r.scheme.startswith("dynamic") else "—"
         stuck = str(r.stuck) if r.scheme == "cbf" else "—"
         lines.append(
             f"| {r.proposals} | {r.scheme} | {r.n} | {r.episodes} | {r.agent_steps} | {ms} | "

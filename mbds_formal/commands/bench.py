@@ -104,7 +104,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     pm = bsub.add_parser(
         "mpe",
         help="particle worlds: dynamic shielding, CBF filter, none, per N",
-        description="Dynamic shielding (k=2, duration 1), the CBF filter and no shield on "
+        description="Dynamic shielding (k=2, duration 1; with and without the brake "
+        "fallback), the CBF filter and no shield on "
         "spread_v0 with the brake, side by side per N: shield ms per env step, agent-steps, "
         "collisions (env physics), no-safe-action and stuck counts. Agents spawn "
         "sparse. About 4 minutes with the defaults; raise --episodes for more agent-steps.",
@@ -120,6 +121,19 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="episodes per row, adversarial proposals (0: no adversarial rows)",
     )
     pm.add_argument("--steps", type=positive_int, default=25, help="steps per episode")
+    pm.add_argument(
+        "--agent-steps",
+        type=nonnegative_int,
+        default=0,
+        metavar="A",
+        help="random rows: at least A agent-steps each (more episodes at small N)",
+    )
+    pm.add_argument(
+        "--schemes",
+        default=",".join(("dynamic", "dynamic-plain", "cbf", "none")),
+        metavar="S,S,...",
+        help="columns: dynamic (brake fallback), dynamic-plain (no terminal), cbf, none",
+    )
     pm.add_argument("--seed", type=nonnegative_int, default=0, help="first episode's seed")
     pm.add_argument("--write", metavar="FILE", help="replace the MPE section of FILE")
     pm.add_argument(
@@ -256,6 +270,16 @@ def _shields(args: argparse.Namespace) -> int:
     return 0
 
 
+def _schemes(text: str, known: tuple[str, ...]) -> tuple[str, ...]:
+    names = tuple(s.strip() for s in text.split(",") if s.strip())
+    bad = [s for s in names if s not in known]
+    if bad or not names:
+        raise MbdsError(
+            f"--schemes {text!r}: expected a comma-separated list of {', '.join(known)}"
+        )
+    return names
+
+
 def _mpe(args: argparse.Namespace) -> int:
     from mbds_formal.bench import mpe as bm
 
@@ -284,6 +308,8 @@ def _mpe(args: argparse.Namespace) -> int:
             adversarial_episodes=args.adversarial_episodes,
             steps=args.steps,
             seed=args.seed,
+            agent_steps=args.agent_steps,
+            schemes=_schemes(args.schemes, bm.MPE_SCHEMES),
             on_row=on_row,
         )
     except KeyboardInterrupt:

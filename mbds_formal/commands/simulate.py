@@ -39,12 +39,17 @@ the brake (:mod:`mbds_formal.envs.spread_v0`, :mod:`mbds_formal.envs.adversary_v
 abstraction's built-in collision predicate (``specs/mpe/collision.ltl`` states
 exactly it; compiling that file at the default frame is slow, so it is not done per
 run). Schemes: ``dynamic`` (default; ``DynamicShielding(abstraction, k,
-duration)``, ``k`` default 2, ``duration`` default 1: a receding horizon),
-``central`` (one game over all agents on the abstraction's whole frame: measured
-feasible for 2 agents only, refused beyond), ``cbf`` (the decentralized CBF filter,
-:class:`mbds_formal.shields.cbf.CBFFilter`), ``none`` (unshielded, as
-``--no-shield``); ``factored`` is refused (it needs a bounded map partitioned in
-advance). ``--steps`` defaults to 25 (the episode length, mpe2's ``max_cycles``);
+duration)``, ``k`` default 2, ``duration`` default 1: a receding horizon, with
+the brake fallback below), ``central`` (one game over all agents on the
+abstraction's whole frame: measured feasible for 2 agents only, refused beyond),
+``cbf`` (the decentralized CBF filter, :class:`mbds_formal.shields.cbf.CBFFilter`),
+``none`` (unshielded, as ``--no-shield``); ``factored`` is refused (it needs a
+bounded map partitioned in advance). With the brake, ``--terminal`` is the default
+on a particle world: every dynamic group shield ends its horizon in the *brake
+fallback* (every pair of agents can still brake to rest without colliding,
+:class:`~mbds_formal.envs.particle_abstraction.PairwiseTables`), so it never steers
+into a state with no safe action; ``--no-terminal`` runs the plain k-step game of
+the paper, which can. ``--steps`` defaults to 25 (the episode length, mpe2's ``max_cycles``);
 ``--position-resolution``/``--velocity-resolution`` set the abstraction's cells.
 Proposals: ``random`` (uniform, the brake included) or ``adversarial`` (every agent
 at full thrust toward its nearest neighbour). The trace has one JSON object per
@@ -113,7 +118,18 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--k", type=int, help="look-ahead horizon (default 3; 2 with --env)")
     p.add_argument("--duration", type=int, help="steps a shield is used (default k; 1 with --env)")
-    p.add_argument("--terminal", action="store_true", help="end the horizon in the invariant")
+    p.add_argument(
+        "--terminal",
+        action="store_true",
+        help="end the horizon in the invariant (with --env and the brake: the default, the "
+        "brake fallback)",
+    )
+    p.add_argument(
+        "--no-terminal",
+        action="store_true",
+        help="--env: the plain k-step game, no brake fallback (it can reach a state with no "
+        "safe action)",
+    )
     p.add_argument("--steps", type=int, help="steps to run (default 100; 25 with --env)")
     p.add_argument("--proposals", choices=PROPOSALS, default="random", help="default random")
     p.add_argument("--seed", type=int, default=0, help="seed of proposals and placements")
@@ -320,6 +336,7 @@ def run(args: argparse.Namespace) -> int:
         )
     for flag, given in (
         ("--no-brake", args.no_brake),
+        ("--no-terminal", args.no_terminal),
         ("--position-resolution", args.position_resolution is not None),
         ("--velocity-resolution", args.velocity_resolution is not None),
     ):
@@ -440,8 +457,12 @@ def _particle_env(args: argparse.Namespace, agents: int, steps: int):
         raise ShieldError(f"{flags}: {e}") from None
 
 
-def _particle_scheme(scheme: str, env, k: int, duration: int):
+def _particle_scheme(scheme: str, env, k: int, duration: int, terminal: bool = False):
     """The scheme ``--scheme`` names on a particle env (``None``: unshielded).
+
+    ``terminal``: the dynamic shields end their horizon in the brake fallback
+    (:class:`~mbds_formal.envs.particle_abstraction.PairwiseTables`); ``central`` runs
+    the plain k-step game on the global frame either way.
 
     ``central`` is :class:`~mbds_formal.shields.centralized.CentralizedShielding` on the
     abstraction's global frame (``±extent``, 320 x 320 position cells per agent at the
@@ -466,7 +487,7 @@ def _particle_scheme(scheme: str, env, k: int, duration: int):
     if scheme == "dynamic":
         from mbds_formal.shields.dynamic import DynamicShielding
 
-        return DynamicShielding(env.abstraction, k, duration=duration)
+        return DynamicShielding(env.abstraction, k, duration=duration, terminal=terminal)
     if scheme == "central":
         if n > CENTRAL_MAX_AGENTS:
             raise ShieldError(
@@ -497,9 +518,16 @@ def _run_particles(args: argparse.Namespace) -> int:
             f"with --env the spec is the collision spec built into the particle abstraction "
             f"(specs/mpe/collision.ltl states it): leave out {args.spec!r} (or give 'builtin')"
         )
-    for flag, given in (("--map", args.map is not None), ("--terminal", args.terminal)):
-        if given:
-            raise ShieldError(f"{flag} is for the gridworld, not a particle world (--env)")
+    if args.map is not None:
+        raise ShieldError("--map is for the gridworld, not a particle world (--env)")
+    if args.terminal and args.no_terminal:
+        raise ShieldError("--terminal and --no-terminal: give one of them")
+    if args.terminal and args.no_brake:
+        raise ShieldError(
+            "--terminal on a particle world is the brake fallback: it needs the brake "
+            "(leave out --no-brake)"
+        )
+    terminal = not (args.no_brake or args.no_terminal)
     if args.no_shield and args.scheme not in (None, "none"):
         raise ShieldError(f"--no-shield and --scheme {args.scheme}: give one of them")
     scheme = "none" if args.no_shield else (args.scheme or "dynamic")
@@ -518,7 +546,7 @@ def _run_particles(args: argparse.Namespace) -> int:
     _check_trace_folder(args.trace)
     propose = make_particle_proposer(args.proposals)
     env = _particle_env(args, agents, steps)
-    shielding = _particle_scheme(scheme, env, k, duration)
+    shielding = _particle_scheme(scheme, env, k, duration, terminal)
 
     records: list[dict] = []
     result = particle_loop(
@@ -530,7 +558,9 @@ def _run_particles(args: argparse.Namespace) -> int:
 
     if result.error is not None:
         print(f"mbds: note: {result.error}; the proposal ran, and the run stopped", file=sys.stderr)
+    fallback = ", brake fallback" if terminal and scheme == "dynamic" else ""
     what = {"none": "unshielded", "cbf": "CBF filter"}.get(scheme, f"{scheme} shield, k={k}")
+    what += fallback
     brake = "" if not args.no_brake else ", no brake"
     parts = [f"{result.collisions} collision(s) in {result.steps} steps"]
     if result.first_collision is not None:

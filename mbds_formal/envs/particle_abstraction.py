@@ -72,6 +72,7 @@ from mbds_formal.envs.abstraction import (
     declare_group,
 )
 from mbds_formal.envs.particles import (
+    BRAKE,
     ParticlePhysics,
     position_offsets,
     velocity_successor,
@@ -96,6 +97,8 @@ Domains = tuple[Range, Range, Range, Range]
 """Per agent: the value ranges of ``x``, ``y``, ``vx``, ``vy``."""
 
 _MAX_CELLS = 1 << 14
+_BRAKE_STEPS = 256
+"""A brake tail that has not come to rest after this many steps counts as unsafe."""
 _MEMORY_BY_SIZE = (8 << 20, 32 << 20, 64 << 20, 128 << 20, 256 << 20)
 
 
@@ -169,6 +172,8 @@ class CellModel:
                     self.vsucc[(jx, jy, a)] = (self.velocity_cells(ox), self.velocity_cells(oy))
         self._reach: dict[tuple[int, int, int], Domains] = {}
         self._layers: dict[tuple[int, int], list[Domains]] = {}
+        self._tails: dict[tuple[Range, Range], list[tuple[Range, Range]] | None] = {}
+        self._stops: dict[tuple[int, int], Domains | None] = {}
 
     # ------------------------------------------------------------ cells
     def velocity_interval(self, j: int) -> tuple[float, float] | None:
@@ -241,6 +246,65 @@ class CellModel:
                         yl, yh = min(yl, syl), max(yh, syh)
             ls.append((npx, npy, (xl, xh), (yl, yh)))
         return ls
+
+    def brake_tail(self, rx: Range, ry: Range) -> list[tuple[Range, Range]] | None:
+        """Per time ``n = 0, 1, ...``: the position offsets (cells, per axis) an agent whose
+        velocity cells lie in the box ``rx * ry`` can have after braking ``n`` steps in a
+        row, until every velocity of the box is exactly zero (the last entry then holds
+        forever: an agent at rest that brakes stays exactly where it is). ``None`` if the
+        box does not come to rest within :data:`_BRAKE_STEPS` steps, or without the brake.
+
+        Layer by layer, as :meth:`layers` with the brake only: each layer over-approximates
+        the images, so every concrete brake trajectory of every state of the box stays in
+        the layers (memoised per box)."""
+        key = (rx, ry)
+        if key in self._tails:
+            return self._tails[key]
+        out: list[tuple[Range, Range]] | None = None
+        if self.brake:
+            px, py, bx, by = (0, 0), (0, 0), rx, ry
+            out = [(px, py)]
+            while (bx, by) != ((0, 0), (0, 0)):
+                if len(out) > _BRAKE_STEPS:
+                    out = None
+                    break
+                oxs = [self.offsets[j] for j in range(bx[0], bx[1] + 1)]
+                oys = [self.offsets[j] for j in range(by[0], by[1] + 1)]
+                px = (px[0] + min(o[0] for o in oxs), px[1] + max(o[1] for o in oxs))
+                py = (py[0] + min(o[0] for o in oys), py[1] + max(o[1] for o in oys))
+                out.append((px, py))
+                nx, ny = [self.nv, -self.nv], [self.nv, -self.nv]
+                for jx in range(bx[0], bx[1] + 1):
+                    for jy in range(by[0], by[1] + 1):
+                        (sxl, sxh), (syl, syh) = self.vsucc[(jx, jy, BRAKE)]
+                        nx = [min(nx[0], sxl), max(nx[1], sxh)]
+                        ny = [min(ny[0], syl), max(ny[1], syh)]
+                bx, by = (nx[0], nx[1]), (ny[0], ny[1])
+        self._tails[key] = out
+        return out
+
+    def stop_box(self, vx: int, vy: int) -> Domains | None:
+        """Hull of the position offsets of an agent in velocity cells ``(vx, vy)``, now,
+        after one step with any action, and on every brake trajectory after it: where
+        the brake fallback of :class:`PairwiseTables` (``terminal=True``) can take it;
+        ``None`` where a tail does not come to rest (memoised)."""
+        key = (vx, vy)
+        if key in self._stops:
+            return self._stops[key]
+        ox, oy = self.offsets[vx], self.offsets[vy]
+        xl, xh, yl, yh = min(0, ox[0]), max(0, ox[1]), min(0, oy[0]), max(0, oy[1])
+        box: Domains | None = None
+        for a in self.actions:
+            tail = self.brake_tail(*self.vsucc[(vx, vy, a)])
+            if tail is None:
+                break
+            for (txl, txh), (tyl, tyh) in tail:
+                xl, xh = min(xl, ox[0] + txl), max(xh, ox[1] + txh)
+                yl, yh = min(yl, oy[0] + tyl), max(yh, oy[1] + tyh)
+        else:
+            box = ((xl, xh), (yl, yh), (vx, vx), (vy, vy))
+        self._stops[key] = box
+        return box
 
     # ------------------------------------------------------------ BDD parts
     def agent_parts(
@@ -650,12 +714,22 @@ class ParticleAbstraction(_Cells):
         for s in state:
             x, y, vx, vy = (int(v) for v in s)
             (xl, xh), (yl, yh), _, _ = m.reach(vx, vy, t)
+            if m.brake:
+                stop = m.stop_box(vx, vy)
+                # a tail that does not come to rest (never at the default resolutions)
+                # may go anywhere: such an agent is grouped with every other
+                far = 4 * _MAX_CELLS
+                (sxl, sxh), (syl, syh) = ((-far, far), (-far, far)) if stop is None else stop[:2]
+                xl, xh, yl, yh = min(xl, sxl), max(xh, sxh), min(yl, syl), max(yh, syh)
             rows.append((x + xl, x + xh, y + yl, y + yh))
         return np.array(rows, dtype=np.int64).reshape(len(rows), 4)
 
     def cluster(self, state: State, radius: int) -> list[Group]:
         """Connected components of "the cells the two agents reach within ``ceil(radius/2)``
-        steps may collide" (``radius = 2k``: their k-step reachable sets can touch)."""
+        steps may collide" (``radius = 2k``: their k-step reachable sets can touch). With
+        the brake, an agent's cells also cover its :meth:`CellModel.stop_box` (one step with
+        any action, then braking to rest), so two agents of different groups are never
+        constrained by the brake fallback's pair tables either."""
         t = max(1, math.ceil(radius / 2))
         b = self._boxes(tuple(state), t)
         n = len(b)
@@ -776,11 +850,14 @@ class ParticleLocalView:
     memory_estimate: int
     _seen: dict = field(default_factory=dict, compare=False, repr=False)
     _tables: GroupTables | None = field(default=None, compare=False, repr=False)
+    _brake_tables: GroupTables | None = field(default=None, compare=False, repr=False)
 
     def explicit_tables(self, terminal: bool) -> GroupTables | None:
-        """The group's tables in closed form (:class:`PairwiseTables`: ``k <= 2``, the
-        built-in predicate, no terminal condition), ``None`` where they do not apply."""
-        return None if terminal else self._tables
+        """The group's tables in closed form for the built-in predicate
+        (:class:`PairwiseTables`): without the terminal condition at ``k <= 2``; with it,
+        the brake fallback at every ``k`` (with the brake); ``None`` where they do not
+        apply (the shields then synthesize the game)."""
+        return self._brake_tables if terminal else self._tables
 
     def to_local(self, state: State) -> tuple[int, ...] | None:
         """The local values (in :attr:`query_vars` order) of a global group state, or
@@ -829,13 +906,39 @@ class PairwiseTables:
     pairs' tables (no game over the group is built). For ``k >= 3`` an intermediate
     choice couples the pairs and the shields synthesize the game (no tables here).
     Tested against the synthesized k-step shields on sampled pairs and triples.
+
+    The terminal condition (``terminal=True``, with the brake): the brake fallback.
+    A bounded game with no terminal condition can steer into a state from which no
+    action is safe one step past its horizon (measured: ``docs/particles.md``). Let
+    ``T`` be "if both agents brake from now on, they never collide": the brake is
+    deterministic up to the cells, and :meth:`CellModel.brake_tail` bounds every brake
+    trajectory of a velocity box until it is exactly at rest. ``(a, b)`` is allowed iff
+    ``p`` and ``B`` are safe and ``T`` holds at every successor of ``(a, b)``: the
+    relative boxes ``B + tail_1(n) - tail_0(n)`` are safe for every ``n``, the tails
+    taken from the velocity cells after ``(a, b)``. ``T`` is a controlled invariant:
+    from a state in ``T``, braking now keeps the pair in ``T`` (its tail is a suffix
+    of the one before), so a group whose pairs all satisfy ``T`` always has a safe
+    joint action, every agent braking, and every start at rest is in ``T``. The group
+    condition is again the pairs' conjunction (``T`` of a group is ``T`` of each pair,
+    the tails are per agent), so this is exact for the one-step game into ``T``. It
+    does not read ``k``: for ``k > 1`` it is a sound under-approximation of the k-step
+    game into ``T`` (its answer is winning there: brake for the remaining steps), and
+    ``k`` still sets the groups' reach. Checked against an explicit search of the
+    abstraction's brake successors, and in closed loop on mpe2's physics.
     """
 
-    def __init__(self, model: CellModel, k: int) -> None:
-        if not 1 <= k <= 2:
+    def __init__(self, model: CellModel, k: int, *, terminal: bool = False) -> None:
+        if terminal and not model.brake:
+            raise ShieldError(
+                "the particle tables' terminal condition is the brake fallback: it needs brake=True"
+            )
+        if not terminal and not 1 <= k <= 2:
             raise ShieldError(f"closed-form particle tables exist for k <= 2 only, not k = {k}")
+        if k < 1:
+            raise ShieldError(f"k must be >= 1, not {k}")
         self.model = model
         self.k = k
+        self.terminal = terminal
         self.actions = model.actions
         self._pairs: dict[tuple, frozenset[tuple[int, int]]] = {}
         self._hull: dict[tuple[Range, Range], Range] = {}
@@ -884,7 +987,7 @@ class PairwiseTables:
     def pair(self, j: int, p: tuple[int, int], v0: tuple[int, int], v1: tuple[int, int]):  # noqa: ANN201
         """The safe ``(a, b)`` of a pair at relative cell ``p`` with velocity cells
         ``v0``, ``v1``, ``j`` steps before the horizon (memoised)."""
-        key = (j, p, v0, v1)
+        key = (0 if self.terminal else j, p, v0, v1)
         hit = self._pairs.get(key)
         if hit is not None:
             return hit
@@ -894,6 +997,8 @@ class PairwiseTables:
         acts = self.actions
         if m.collide(*p) or not self._box_safe(bx, by):
             hit = frozenset()
+        elif self.terminal:
+            hit = self._brake_safe(bx, by, v0, v1)
         elif j == 1:
             hit = frozenset(itertools.product(acts, acts))
         else:
@@ -912,6 +1017,49 @@ class PairwiseTables:
             self._pairs.clear()
         self._pairs[key] = hit
         return hit
+
+    def brake_invariant(self, p: tuple[int, int], v0: tuple[int, int], v1: tuple[int, int]) -> bool:
+        """``T`` at a pair state: relative cell ``p``, velocity cells ``v0``, ``v1``: both
+        agents braking from now on never collide (class docstring)."""
+        m = self.model
+        t0 = m.brake_tail((v0[0], v0[0]), (v0[1], v0[1]))
+        t1 = m.brake_tail((v1[0], v1[0]), (v1[1], v1[1]))
+        if t0 is None or t1 is None:
+            return False
+        for n in range(max(len(t0), len(t1))):
+            (x0, y0), (x1, y1) = t0[min(n, len(t0) - 1)], t1[min(n, len(t1) - 1)]
+            if not self._box_safe(
+                (p[0] + x1[0] - x0[1], p[0] + x1[1] - x0[0]),
+                (p[1] + y1[0] - y0[1], p[1] + y1[1] - y0[0]),
+            ):
+                return False
+        return True
+
+    def _brake_safe(
+        self, bx: Range, by: Range, v0: tuple[int, int], v1: tuple[int, int]
+    ) -> frozenset[tuple[int, int]]:
+        """The ``(a, b)`` after which both agents braking forever stay safe, from relative
+        cells ``bx * by`` one step on (``terminal=True``, class docstring)."""
+        m = self.model
+        tails0 = [m.brake_tail(*m.vsucc[(v0[0], v0[1], a)]) for a in self.actions]
+        tails1 = [m.brake_tail(*m.vsucc[(v1[0], v1[1], b)]) for b in self.actions]
+        ok = []
+        for a, t0 in zip(self.actions, tails0, strict=True):
+            if t0 is None:
+                continue
+            for b, t1 in zip(self.actions, tails1, strict=True):
+                if t1 is None:
+                    continue
+                for n in range(1, max(len(t0), len(t1))):
+                    (x0, y0), (x1, y1) = t0[min(n, len(t0) - 1)], t1[min(n, len(t1) - 1)]
+                    if not self._box_safe(
+                        (bx[0] + x1[0] - x0[1], bx[1] + x1[1] - x0[0]),
+                        (by[0] + y1[0] - y0[1], by[1] + y1[1] - y0[0]),
+                    ):
+                        break
+                else:
+                    ok.append((a, b))
+        return frozenset(ok)
 
 
 class GroupTables:
@@ -968,6 +1116,85 @@ class GroupTables:
         if not ok:
             return tuple(frozenset() for _ in doms)
         return tuple(frozenset(d) for d in doms)
+
+    def nearest(
+        self, t: int, local: tuple, proposal: JointAction, ranks: Sequence[dict[int, int]]
+    ) -> JointAction | None:
+        """The safe joint action nearest ``proposal`` in the order of
+        :func:`mbds_formal.shields.kstep.nearest` (fewest agents changed, then fewest
+        changed to an action of rank other than 0, then the smallest ranks in order), or
+        ``None`` if none is safe.
+
+        Branch and bound over the pairs' constraints, not an enumeration of the levels
+        (a group of 8 agents driven at each other can need half of them changed: 10^4
+        and more candidates per level). Agents are assigned in order, each trying its
+        actions by rank, with arc consistency at every node; a node is cut when its
+        lower bound (changes made, plus one per later agent whose proposed action has
+        left its domain, and the same for changes to a non-first action) cannot beat
+        the best found. Values in rank order visit complete assignments in the
+        tie-break's own order, so the first one found at the best cost is the answer
+        (a greedy first solution only seeds the bound). Tested equal to ``nearest``."""
+        proposal = tuple(proposal)
+        if self.safe(t, local, proposal):
+            return proposal
+        doms, sup, ok = self._pruned(t, local)
+        if not ok:
+            return None
+        n = self.size
+        order = [sorted(ranks[i], key=ranks[i].__getitem__) for i in range(n)]
+        first = [o[0] for o in order]
+
+        def cost(joint: Sequence[int]) -> tuple[int, int]:
+            ch = [i for i in range(n) if joint[i] != proposal[i]]
+            return (len(ch), sum(joint[i] != first[i] for i in ch))
+
+        def bound(ds: list[set[int]], i: int, base: tuple[int, int]) -> tuple[int, int]:
+            ch, ns = base
+            for m in range(i, n):
+                if proposal[m] not in ds[m]:
+                    ch += 1
+                    ns += first[m] not in ds[m]
+            return (ch, ns)
+
+        # a first solution: the proposal wherever arc consistency keeps it
+        greedy = [set(d) for d in doms]
+        seed: list[int] = []
+        for i in range(n):
+            rank = ranks[i]
+            pick = proposal[i] if proposal[i] in greedy[i] else min(greedy[i], key=rank.__getitem__)
+            greedy[i] = {pick}
+            if not _arc_consistent(greedy, sup):
+                break
+            seed.append(pick)
+        best: list = [None, (n + 1, n + 1), False]  # answer, its cost, found in order
+        if len(seed) == n:
+            best[0], best[1] = tuple(seed), cost(seed)
+
+        def search(ds: list[set[int]], i: int, base: tuple[int, int], chosen: list[int]) -> None:
+            if i == n:
+                c = base
+                if c < best[1] or (c == best[1] and not best[2]):
+                    best[0], best[1], best[2] = tuple(chosen), c, True
+                return
+            for a in order[i]:
+                if a not in ds[i]:
+                    continue
+                step = base
+                if a != proposal[i]:
+                    step = (base[0] + 1, base[1] + (a != first[i]))
+                trial = [set(d) for d in ds]
+                trial[i] = {a}
+                if not _arc_consistent(trial, sup):
+                    continue
+                lb = bound(trial, i + 1, step)
+                if lb > best[1] or (lb == best[1] and best[2]):
+                    continue
+                chosen.append(a)
+                search(trial, i + 1, step, chosen)
+                chosen.pop()
+
+        search(doms, 0, (0, 0), [])
+        return best[0]
 
     def options(self, t: int, local: tuple) -> tuple[frozenset[int], ...]:
         """Per agent, the actions it has in some safe joint action (exact: a search over
@@ -1042,7 +1269,17 @@ class ParticleLocalizer:
         self.k = k
         self._views: dict[tuple[Group, State], ParticleLocalView] = {}
         self.pairwise = PairwiseTables(self.model, k) if k <= 2 else None
-        self._tables: dict[int, GroupTables] = {}
+        self.braking = PairwiseTables(self.model, k, terminal=True) if self.model.brake else None
+        self._tables: dict[tuple[bool, int], GroupTables] = {}
+
+    def _group_tables(self, terminal: bool, size: int) -> GroupTables | None:
+        pair = self.braking if terminal else self.pairwise
+        if pair is None:
+            return None
+        hit = self._tables.get((terminal, size))
+        if hit is None:
+            hit = self._tables[(terminal, size)] = GroupTables(pair, size)
+        return hit
 
     def view(self, group: Group, state: State) -> ParticleLocalView:
         hit = self._views.get((group, state))
@@ -1061,12 +1298,17 @@ class ParticleLocalizer:
         anchor = tuple(rel)
         qv = tuple(n for i in range(len(group)) for n, _ in local.state_variables(i))
         memory = _MEMORY_BY_SIZE[min(len(group), len(_MEMORY_BY_SIZE)) - 1]
-        tables = None
-        if self.pairwise is not None:
-            tables = self._tables.get(len(group))
-            if tables is None:
-                tables = self._tables[len(group)] = GroupTables(self.pairwise, len(group))
-        view = ParticleLocalView(local, (self.k, anchor), (ox, oy), anchor, qv, memory, {}, tables)
+        view = ParticleLocalView(
+            local,
+            (self.k, anchor),
+            (ox, oy),
+            anchor,
+            qv,
+            memory,
+            {},
+            self._group_tables(False, len(group)),
+            self._group_tables(True, len(group)),
+        )
         if len(self._views) >= 1 << 14:
             self._views.clear()
         self._views[(group, state)] = view

@@ -335,6 +335,13 @@ class ExplicitTables(Protocol):
         action); decisions search only these."""
         ...
 
+    def nearest(
+        self, t: int, local: tuple, proposal: JointAction, ranks: Sequence[dict[int, int]]
+    ) -> JointAction | None:
+        """The safe joint action :func:`~mbds_formal.shields.kstep.nearest` would pick
+        (``None``: none is safe)."""
+        ...
+
 
 @dataclass(frozen=True)
 class ExplicitGroupShield:
@@ -387,26 +394,17 @@ class ExplicitGroupShield:
     def decide(
         self, t: int, state: State, proposal: JointAction, memory: Memory = ()
     ) -> JointAction:
-        """The proposal if safe, else the nearest safe joint action (:func:`nearest`, over
-        the agents' candidates: the same answer as over every action).
+        """The proposal if safe, else the nearest safe joint action (the tables' own
+        search for :func:`nearest`'s answer).
 
         Raises:
             ShieldError: the group left the view's ranges, or no joint action is safe.
         """
         local = self._local(t, state)
-        proposal = tuple(proposal)
-        if self.tables.safe(t, local, proposal):
-            return proposal
-        opts = self.tables.candidates(t, local)
-        if not all(opts):
+        out = self.tables.nearest(t, local, tuple(proposal), self.ranks)
+        if out is None:
             raise ShieldError(f"no safe joint action for group {self.group} at step {t}")
-        # candidates from the candidates only (and the proposal's own actions, which the
-        # search keeps in place): the same answer as over every action, fewer tests
-        ranks = [
-            {a: r for a, r in rk.items() if a in o or a == p}
-            for rk, o, p in zip(self.ranks, opts, proposal, strict=True)
-        ]
-        return nearest(proposal, lambda j: self.tables.safe(t, local, j), ranks)
+        return out
 
     def safe_actions(self, t: int, state: State, memory: Memory = ()) -> tuple[frozenset[int], ...]:
         """Per agent, the actions that occur in some safe joint action."""

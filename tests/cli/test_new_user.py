@@ -258,8 +258,12 @@ def test_bench_gr1_prints_rows_as_they_come_and_a_progress_line(tmp_path):
 
 
 def test_bench_gr1_ctrl_c_prints_the_partial_table(tmp_path):
-    for i in range(4):
-        write(tmp_path / f"g{i}.slugsin", "[INPUT]\nr\n[OUTPUT]\ng\n[SYS_TRANS]\n| ! g' r'\n")
+    write(tmp_path / "g0.slugsin", "[INPUT]\nr\n[OUTPUT]\ng\n[SYS_TRANS]\n| ! g' r'\n")
+    # the later rows take seconds each, so the interrupt lands while one runs even on a
+    # loaded machine (tiny instances could all finish before the signal arrives)
+    slow = (REPO / "solvers" / "corpus" / "synt15_10.slugsin").read_text()
+    for i in range(1, 4):
+        write(tmp_path / f"g{i}.slugsin", slow)
     p = subprocess.Popen(
         [sys.executable, "-m", "mbds_formal.cli", "bench", "gr1", str(tmp_path), "--no-omega"],
         cwd=REPO,

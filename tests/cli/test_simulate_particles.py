@@ -42,7 +42,7 @@ def test_adversarial_unshielded_exit_1_shielded_exit_0(capsys, tmp_path, env):
     assert f"(first t={first['t']}: agents {i} and {j})" in err
     total = sum(len(r["collisions"]) for r in recs)
     assert f": {total} collision(s) in 25 steps" in err
-    for scheme, what in (("dynamic", "dynamic shield, k=2"), ("cbf", "CBF filter")):
+    for scheme, what in (("dynamic", "dynamic shield, k=2, brake fallback"), ("cbf", "CBF filter")):
         code, out, err = run(capsys, *common, "--scheme", scheme)
         assert code == 0, err
         recs = lines(trace)
@@ -123,12 +123,12 @@ def test_no_brake_and_adversary(capsys, tmp_path):
 
 
 def test_no_safe_action_is_recorded_and_stops(capsys, tmp_path):
-    """k = 1 cannot steer momentum (an action first moves an agent two steps later): the
-    dynamic shield runs out of safe actions; the proposal runs, the line says why, and
-    the run stops there."""
+    """The plain k = 1 game (``--no-terminal``) cannot steer momentum (an action first moves
+    an agent two steps later): the dynamic shield runs out of safe actions; the proposal
+    runs, the line says why, and the run stops there."""
     trace = tmp_path / "t.jsonl"
     argv = ["simulate", "--env", "spread", "--k", 1, "--proposals", "adversarial"]
-    code, _, err = run(capsys, *argv, "--trace", trace)
+    code, _, err = run(capsys, *argv, "--no-terminal", "--trace", trace)
     recs = lines(trace)
     last = recs[-1]
     assert 1 < len(recs) < 26 and "no safe joint action" in last["error"]
@@ -137,6 +137,18 @@ def test_no_safe_action_is_recorded_and_stops(capsys, tmp_path):
     assert f"mbds: note: t={last['t']}: no safe joint action" in err
     assert f"in {last['t']} steps" in err.splitlines()[-1]
     assert code == (1 if any(r["collisions"] for r in recs) else 0)
+
+
+def test_the_brake_fallback_saves_k1(capsys, tmp_path):
+    """The same run with the default terminal condition (the brake fallback): k = 1 now
+    never runs out of safe actions, and nothing collides."""
+    trace = tmp_path / "t.jsonl"
+    argv = ["simulate", "--env", "spread", "--k", 1, "--proposals", "adversarial"]
+    code, _, err = run(capsys, *argv, "--trace", trace)
+    recs = lines(trace)
+    assert code == 0 and len(recs) == 26, err
+    assert all("error" not in r and r["collisions"] == [] for r in recs)
+    assert "dynamic shield, k=1, brake fallback" in err and "note" not in err
 
 
 def test_central_runs_at_two_agents(capsys, tmp_path):
@@ -175,6 +187,9 @@ def test_gridworld_scheme_none_is_no_shield(capsys, tmp_path):
         (["--env", "spread", "--proposals", "greedy"], "unknown proposals 'greedy'"),
         (["--env", "spread", "--scheme", "cbf", "--no-shield"], "give one of them"),
         (["--env", "spread", "--map", "ISR"], "--map is for the gridworld"),
+        (["--env", "spread", "--terminal", "--no-terminal"], "give one of them"),
+        (["--env", "spread", "--terminal", "--no-brake"], "it needs the brake"),
+        (["builtin", "--no-terminal"], "--no-terminal is for the particle worlds"),
         (["specs/mpe/collision.ltl", "--env", "spread"], "leave out"),
         (["--env", "spread", "--agents", "x"], "invalid int value"),
         ([], "give SPEC_OR_SHIELD"),
