@@ -1,6 +1,6 @@
 """Every reader a user can reach, fed malformed files through the CLI.
 
-For each file format the toolkit reads (spec files, HOA, our JSON automata,
+For each file format the toolkit reads (spec files, also as GR(1) games, HOA, our JSON automata,
 slugsin, structuredslugs, shield files, experiment results) a valid file is mutated
 at random (truncated, a byte replaced, a line dropped or duplicated, bytes
 inserted) and handed to the command that reads it. The command either still
@@ -30,8 +30,9 @@ SPEC = REPO / "specs" / "bounded_response.ltl"
 HOA = REPO / "specs" / "req_ack_monitor.hoa"
 STRUCTURED = REPO / "solvers" / "examples" / "arbiter.structuredslugs"
 SLUGSIN = REPO / "solvers" / "corpus" / "genbuf_2.slugsin"
+GR1_SPEC = REPO / "solvers" / "examples" / "bounded_response_arbiter.ltl"
 
-#: 100 mutations per format (7 formats, about 700 CLI runs in-process).
+#: 100 mutations per format (8 formats, about 800 CLI runs in-process).
 MUTATIONS = settings(
     max_examples=100,
     deadline=None,
@@ -108,6 +109,7 @@ READERS: dict[str, tuple[str, Callable[[Path], list[str]]]] = {
     "json-automaton": (".json", lambda p: ["compile", "-A", str(p)]),
     "slugsin": (".slugsin", lambda p: ["solve", str(p)]),
     "structuredslugs": (".structuredslugs", lambda p: ["solve", str(p)]),
+    "gr1-spec": (".ltl", lambda p: ["solve", str(p)]),
     "shield": (".json", lambda p: ["inspect", str(p)]),
     "results": ("/results.json", lambda p: ["report", str(p.parent)]),
 }
@@ -133,7 +135,13 @@ def _fuzz(
 
 @pytest.mark.parametrize(
     "name,source",
-    [("spec", SPEC), ("hoa", HOA), ("slugsin", SLUGSIN), ("structuredslugs", STRUCTURED)],
+    [
+        ("spec", SPEC),
+        ("hoa", HOA),
+        ("slugsin", SLUGSIN),
+        ("structuredslugs", STRUCTURED),
+        ("gr1-spec", GR1_SPEC),
+    ],
 )
 def test_readers_of_repo_files_refuse_mutations_in_one_line(name, source, tmp_path, capsys):
     data = source.read_bytes()
