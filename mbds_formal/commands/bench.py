@@ -1,4 +1,4 @@
-"""``mbds bench ltl|gr1|shields|mpe``: benchmarks run side by side with their peers.
+"""``mbds bench ltl|gr1|shields|mpe|learn``: benchmarks run side by side with their peers.
 
 ``ltl``: our LTL→safety-automaton translation against ltlf2dfa+MONA on the
 specs in ``specs/`` and generated families (needs the ``test`` extra and the
@@ -8,7 +8,9 @@ specs in ``specs/`` and generated families (needs the ``test`` extra and the
 try ``--only`` and ``--timeout`` first. ``shields``: query, recompute and
 scaling of the three shielding schemes, about 9 minutes. ``mpe``: dynamic
 shielding, the CBF filter and no shield on the particle worlds, per N (about 4
-minutes with the defaults; ``--figure FILE`` also draws one adversarial rollout). Each prints a
+minutes with the defaults; ``--figure FILE`` also draws one adversarial rollout).
+``learn``: MADDPG on simple spread (N = 3, standard task) against a uniform random
+policy, beside PettingZoo's reference curve (needs torch). Each prints a
 Markdown table, row by row for ``gr1`` and with a progress line on stderr for
 ``gr1`` and ``shields``; Ctrl-C prints the rows finished so far.
 ``--write FILE`` also replaces that benchmark's section in FILE (e.g.
@@ -41,7 +43,7 @@ __all__ = ["add_parser", "run", "replace_section"]
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "bench",
-        help="benchmarks side by side with peer tools (ltl, gr1, shields, mpe)",
+        help="benchmarks side by side with peer tools (ltl, gr1, shields, mpe, learn)",
         description=__doc__,
     )
     bsub = p.add_subparsers(dest="bench", metavar="WHAT", required=True, parser_class=type(p))
@@ -110,6 +112,18 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "collisions (env physics), no-safe-action and stuck counts. Agents spawn "
         "sparse. About 4 minutes with the defaults; raise --episodes for more agent-steps.",
     )
+    pn = bsub.add_parser(
+        "learn",
+        help="does MADDPG learn? spread N=3 (standard task) against a uniform random policy",
+        description="MADDPG (the original code's hyper-parameters) on simple spread, N = 3, "
+        "the standard task, then its testing-phase return per agent beside a uniform random "
+        "policy's on the same seeds, and PettingZoo's reference (about -16 after 5k "
+        "episodes). Needs torch (the learn extra). About 3 minutes at 5000 episodes.",
+    )
+    pn.add_argument("--episodes", type=positive_int, default=5000, help="training episodes")
+    pn.add_argument("--test-runs", type=positive_int, default=100, help="testing episodes")
+    pn.add_argument("--seed", type=nonnegative_int, default=0, help="seed")
+    pn.add_argument("--write", metavar="FILE", help="replace the learning section of FILE")
     pm.add_argument("--agents", default="4,8,12,24,48", metavar="N,N,...", help="comma-separated N")
     pm.add_argument(
         "--episodes", type=positive_int, default=40, help="episodes per row, random proposals"
@@ -323,7 +337,33 @@ def _mpe(args: argparse.Namespace) -> int:
     return 0
 
 
+def _learn(args: argparse.Namespace) -> int:
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        raise MbdsError(
+            "mbds bench learn needs torch: pip install 'mbds-formal[learn]' (torch==2.13.0)"
+        ) from None
+    from mbds_formal.bench import learn as bn
+
+    bar = _Progress("learn")
+    every = max(1, args.episodes // 100)
+
+    def progress(done: int, total: int) -> None:
+        if done % every == 0 or done == total:
+            bar.show(done, total, "episodes")
+
+    result = bn.run(args.episodes, seed=args.seed, test_runs=args.test_runs, progress=progress)
+    report = "\n".join(result.lines()) + "\n"
+    print(report)
+    if args.write:
+        replace_section(args.write, "Learning (MADDPG)", "```\n" + report + "```\n")
+    return 0 if result.passed else 1
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.bench == "learn":
+        return _learn(args)
     if args.bench == "gr1":
         return _gr1(args)
     if args.bench == "mpe":
