@@ -64,7 +64,6 @@ from collections.abc import Callable, Sequence
 from collections.abc import Set as AbstractSet
 from functools import cached_property
 
-from mbds_formal.automata.dfa import substitute_guard
 from mbds_formal.envs.abstraction import (
     FiniteAbstraction,
     Group,
@@ -74,6 +73,7 @@ from mbds_formal.envs.abstraction import (
 )
 from mbds_formal.errors import GameError, ShieldError
 from mbds_formal.games.arena import GR1Game
+from mbds_formal.games.from_spec import monitor_relation
 from mbds_formal.games.safety import safety_winning
 from mbds_formal.ltl.ast import (
     BoolDomain,
@@ -373,14 +373,7 @@ class ShieldGame:
             aut = o.automaton
             ctx.declare(name, IntRange(0, aut.num_states - 1), "env")
             letters = {aut.var_of[a]: atom(a, True) for a in aut.atoms}
-            memo: dict = {}
-            part = bdd.false
-            for q, edges in enumerate(aut.edges):
-                here = ctx.eq(name, q)
-                for guard, dst in edges:
-                    lifted = substitute_guard(guard, bdd, letters, memo)
-                    part |= here & lifted & ctx.eq(name, dst, primed=True)
-            monitor_parts.append(part)
+            monitor_parts.append(monitor_relation(ctx, name, aut, letters))
             if aut.sink is not None:
                 safe &= ~ctx.eq(name, aut.sink)
         # one flag per transition part: bad_m' <-> the transition breaks part m
