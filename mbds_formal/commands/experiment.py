@@ -1,4 +1,7 @@
-"""``mbds experiment gridworld``: CQ-learning with and without shields on the gridworld maps.
+"""``mbds experiment gridworld|mpe``: shielded learning on the gridworld maps (CQ-learning)
+or on the particle worlds (DDPG and MADDPG, the paper's Table 1).
+
+``gridworld``:
 
 Runs every (map, method, seed), prints a progress bar on stderr and, on stdout,
 the summary table and the comparisons (Welch's t-test over the seeds for each
@@ -15,12 +18,26 @@ once per run, from the run's seed (the paper's random target assignment);
 The paper's experiment (4 maps, 4 methods, 5 seeds, 300 episodes) takes about 45
 minutes with ``--jobs 2``; the centralized shield (``cq+cs``) dominates it. The
 ETA appears once each method has finished a run.
+
+``mpe``: every (task, N, method, seed) of ``--task``, ``--agents`` (a list: 4,8,12),
+``--methods`` and ``--seeds`` is trained for ``--episodes`` episodes and tested in
+``--test-runs`` episodes (exploration off, the shield or filter on); writes
+``results.json``, ``episodes.csv``, ``summary.md`` and one learning-curve figure per
+task and N (not with ``--no-figures``), and prints the table beside the paper's and the claims'
+verdicts. ``--budget short`` (the default) is a learner config for short budgets
+(batch 256, warm-up 1024 transitions, one update per episode); ``--budget original``
+is the original MADDPG code's (no update before episode 1024). See
+:mod:`mbds_formal.marl.mpe_experiment`. Needs torch (the learn extra).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import platform
+import shlex
 import sys
+import time
 from pathlib import Path
 
 from mbds_formal.commands.common import positive_int
@@ -33,30 +50,79 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "experiment", help="run the shielded-learning experiment", description=__doc__
     )
-    p.add_argument("task", choices=("gridworld",), help="the experiment (gridworld)")
+    p.add_argument("task", choices=("gridworld", "mpe"), help="the experiment (gridworld or mpe)")
     p.add_argument(
         "--map",
         default="ISR",
-        help="comma-separated maps: ISR,MIT,Pentagon,SUNY (any case) or .map files",
+        help="gridworld: comma-separated maps: ISR,MIT,Pentagon,SUNY (any case) or .map files",
     )
-    p.add_argument("--agents", type=positive_int, default=4, help="number of agents")
-    p.add_argument("--methods", default="cq,cq+fs,cq+ds,cq+cs", help="comma-separated methods")
-    p.add_argument("--seeds", type=positive_int, default=5, help="seeds 0..S-1")
-    p.add_argument("--episodes", type=positive_int, default=300, help="joint-learning episodes")
     p.add_argument(
-        "--solo-episodes", type=positive_int, default=600, help="solo episodes per agent"
+        "--agents",
+        default=None,
+        help="number of agents (gridworld, default 4); mpe: a comma-separated list "
+        "(default 4,8,12)",
     )
-    p.add_argument("--max-steps", type=positive_int, default=100, help="step limit per episode")
-    p.add_argument("--k", type=positive_int, default=3, help="shield look-ahead")
-    p.add_argument("--penalty", type=float, default=-10.0, help="shield penalty p")
+    p.add_argument(
+        "--methods",
+        default=None,
+        help="comma-separated methods (gridworld default cq,cq+fs,cq+ds,cq+cs; mpe default "
+        "maddpg+ds,maddpg+safe,ddpg+ds,ddpg+safe,maddpg+cbf)",
+    )
+    p.add_argument("--seeds", type=positive_int, default=None, help="seeds 0..S-1 (default 5 / 3)")
+    p.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=None,
+        help="joint-learning (gridworld, default 300) or training (mpe, default 100) episodes",
+    )
+    p.add_argument(
+        "--solo-episodes", type=positive_int, default=600, help="gridworld: solo episodes per agent"
+    )
+    p.add_argument(
+        "--max-steps", type=positive_int, default=100, help="gridworld: step limit per episode"
+    )
+    p.add_argument("--k", type=positive_int, default=None, help="shield look-ahead (default 3 / 2)")
+    p.add_argument(
+        "--penalty",
+        type=float,
+        default=None,
+        help="shield penalty p (gridworld: the replaced proposal's reward, default -10; mpe: "
+        "subtracted per replaced proposal or, for +safe, per collision, default 1)",
+    )
     p.add_argument(
         "--targets",
         choices=("fixed", "random"),
         default="fixed",
-        help="fixed: the published targets; random: assigned at random per run (seeded)",
+        help="gridworld: fixed: the published targets; random: assigned at random per run (seeded)",
+    )
+    p.add_argument(
+        "--task",
+        dest="mpe_task",
+        metavar="TASKS",
+        default="spread,adversary",
+        help="mpe: comma-separated tasks",
+    )
+    p.add_argument(
+        "--test-runs", type=positive_int, default=10, help="mpe: testing runs per trained policy"
+    )
+    p.add_argument("--max-cycles", type=positive_int, default=25, help="mpe: steps per episode")
+    p.add_argument("--no-brake", action="store_true", help="mpe: mpe2's 5 actions, no brake")
+    p.add_argument(
+        "--budget",
+        choices=("short", "original"),
+        default="short",
+        help="mpe: learner config preset (short: batch 256, warm-up 1024, an update per "
+        "episode; original: the original MADDPG code's)",
+    )
+    p.add_argument("--batch-size", type=positive_int, default=None, help="mpe: override the batch")
+    p.add_argument(
+        "--warmup", type=positive_int, default=None, help="mpe: override the warm-up transitions"
+    )
+    p.add_argument(
+        "--update-every", type=positive_int, default=None, help="mpe: override steps per update"
     )
     p.add_argument("--jobs", type=positive_int, default=1, help="worker processes")
-    p.add_argument("-o", "--output", default="results/gridworld", help="output folder")
+    p.add_argument("-o", "--output", default=None, help="output folder (default results/TASK)")
     p.add_argument("--out", dest="output", help=argparse.SUPPRESS)  # the old spelling
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -64,6 +130,32 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.task == "mpe":
+        return _run_mpe(args)
+    return _run_gridworld(args)
+
+
+def _defaults(args: argparse.Namespace, **values: object) -> None:
+    for k, v in values.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
+
+
+def _run_gridworld(args: argparse.Namespace) -> int:
+    _defaults(
+        args,
+        agents="4",
+        methods="cq,cq+fs,cq+ds,cq+cs",
+        seeds=5,
+        episodes=300,
+        k=3,
+        penalty=-10.0,
+        output="results/gridworld",
+    )
+    try:
+        args.agents = positive_int(str(args.agents))
+    except argparse.ArgumentTypeError as e:
+        raise ExperimentError(f"--agents: {e}") from None
     from mbds_formal.envs.gridworld_maps import BUILTIN_MAPS, load_map
     from mbds_formal.limits import MAX_AGENTS, MAX_K
     from mbds_formal.marl.experiment import RunConfig, assign_targets, parse_methods, run_experiment
@@ -114,3 +206,122 @@ def run(args: argparse.Namespace) -> int:
     sys.stdout.write("\n" + comparison_table(compare(results)))
     print(f"wrote {', '.join(str(f) for f in files)}", file=sys.stderr)
     return 0
+
+
+def _run_mpe(args: argparse.Namespace) -> int:
+    _defaults(
+        args,
+        agents="4,8,12",
+        methods="maddpg+ds,maddpg+safe,ddpg+ds,ddpg+safe,maddpg+cbf",
+        seeds=3,
+        episodes=100,
+        k=2,
+        penalty=1.0,
+        output="results/mpe",
+    )
+    from mbds_formal.marl.mpe_experiment import (
+        MPE_METHODS,
+        MPE_TASKS,
+        MpeRunConfig,
+        learner_config,
+        mpe_summary,
+        parse_agents,
+        parse_list,
+        write_mpe_results,
+    )
+
+    tasks = parse_list(args.mpe_task, "tasks", MPE_TASKS)
+    methods = parse_list(args.methods, "methods", MPE_METHODS)
+    agents = parse_agents(str(args.agents))
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        raise ExperimentError(
+            "mbds experiment mpe needs torch: pip install 'mbds-formal[learn]'"
+        ) from None
+    lcfg = learner_config(
+        args.budget,
+        batch_size=args.batch_size,
+        min_buffer=args.warmup,
+        update_every=args.update_every,
+    )
+    from mbds_formal.limits import MAX_AGENTS
+
+    for n in agents:
+        if MAX_AGENTS.exceeded(n):
+            raise ExperimentError(MAX_AGENTS.message(f"--agents {n}"), hint=MAX_AGENTS.hint)
+    if not (args.penalty >= 0.0 and args.penalty < float("inf")):
+        raise ExperimentError(f"--penalty {args.penalty}: p must be a finite number >= 0")
+    from mbds_formal.marl.mpe_experiment import run_mpe
+
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise ExperimentError(f"{out} exists and is not a folder: choose another -o/--output")
+    configs = [
+        MpeRunConfig(
+            task=task,
+            agents=n,
+            method=method,
+            seed=seed,
+            episodes=args.episodes,
+            test_runs=args.test_runs,
+            max_cycles=args.max_cycles,
+            k=args.k,
+            penalty=float(args.penalty),
+            brake=not args.no_brake,
+            budget=args.budget,
+            learner=lcfg,
+        )
+        for task in tasks
+        for n in agents
+        for method in methods
+        for seed in range(args.seeds)
+    ]
+    meta = {
+        "command": "mbds " + shlex.join(_argv(args)),
+        "machine": f"{platform.machine()}, {_cpus()} CPU(s) ({platform.platform()}), "
+        f"Python {platform.python_version()}, torch {torch.__version__}",
+        "jobs": args.jobs,
+    }
+    if hasattr(os, "getloadavg"):
+        meta["load_start"] = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    done: list = []
+
+    def save(result: object) -> None:  # partial results after every run
+        done.append(result)
+        meta["wall_seconds"] = time.perf_counter() - t0
+        meta["partial"] = f"{len(done)} of {len(configs)} runs"
+        order = {c.key: i for i, c in enumerate(configs)}
+        write_mpe_results(sorted(done, key=lambda r: order[r.config.key]), out, meta=meta)
+
+    results = run_mpe(configs, jobs=args.jobs, progress=not args.quiet, on_result=save)
+    meta["wall_seconds"] = time.perf_counter() - t0
+    if hasattr(os, "getloadavg"):
+        meta["load_end"] = os.getloadavg()[0]
+    meta.pop("partial", None)
+    files = write_mpe_results(results, out, figures=not args.no_figures, meta=meta)
+    sys.stdout.write(mpe_summary(results))
+    print(f"wrote {', '.join(str(f) for f in files)}", file=sys.stderr)
+    return 0
+
+
+def _argv(args: argparse.Namespace) -> list[str]:
+    """The command line the namespace stands for (for ``results.json``'s ``meta``)."""
+    out = ["experiment", "mpe", "--task", args.mpe_task, "--agents", str(args.agents)]
+    out += ["--methods", args.methods, "--seeds", str(args.seeds), "--episodes", str(args.episodes)]
+    out += ["--test-runs", str(args.test_runs), "--max-cycles", str(args.max_cycles)]
+    out += ["--k", str(args.k), "--penalty", f"{args.penalty:g}", "--budget", args.budget]
+    for flag, v in (("--batch-size", args.batch_size), ("--warmup", args.warmup)):
+        if v is not None:
+            out += [flag, str(v)]
+    if args.update_every is not None:
+        out += ["--update-every", str(args.update_every)]
+    if args.no_brake:
+        out.append("--no-brake")
+    out += ["--jobs", str(args.jobs), "-o", str(args.output)]
+    return out
+
+
+def _cpus() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1

@@ -6,6 +6,11 @@ Welch's t-test p-value, as ``mbds experiment`` wrote them. ``--comparisons`` pri
 the comparison table alone (what ``docs/results/*/comparisons.md`` hold). The
 numbers come from the files only: this is how a reader re-derives a results
 document.
+
+An MPE results folder (``mbds experiment mpe``, schema ``mbds-mpe/1``) prints its
+table beside the paper's, the claims' verdicts and the shield overhead instead;
+``--doc FILE.md`` writes the results document (``docs/results/mpe.md``) from it, and
+its learning-curve figures to the folder ``FILE`` without ``.md`` beside it.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import argparse
 from pathlib import Path
 
 from mbds_formal.commands.common import write_output
+from mbds_formal.errors import ExperimentError
 
 __all__ = ["add_parser", "run"]
 
@@ -27,10 +33,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("dir", metavar="DIR", help="a folder written by mbds experiment")
     p.add_argument("--comparisons", action="store_true", help="print the comparison table only")
     p.add_argument("-o", "--output", metavar="OUT", help="write to OUT instead of stdout")
+    p.add_argument(
+        "--doc",
+        metavar="FILE",
+        help="MPE results: write the results document FILE (and its figures beside it)",
+    )
     return p
 
 
 def run(args: argparse.Namespace) -> int:
+    from mbds_formal.marl.mpe_experiment import is_mpe_results
     from mbds_formal.marl.results import (
         compare,
         comparison_table,
@@ -40,6 +52,12 @@ def run(args: argparse.Namespace) -> int:
     )
 
     folder = Path(args.dir)
+    if is_mpe_results(folder):
+        return _mpe(args, folder)
+    if args.doc:
+        raise ExperimentError(
+            f"--doc writes the document of MPE results; {folder} holds gridworld results"
+        )
     # the episodes are optional: the totals in results.json are enough for the tables
     episodes = (folder / "episodes.csv").is_file()
     results = read_results(folder, episodes=episodes)
@@ -48,5 +66,28 @@ def run(args: argparse.Namespace) -> int:
         text = comparisons
     else:
         text = f"{summary_table(summarize(results))}\n{comparisons}"
+    write_output(text if text.endswith("\n") else text + "\n", args.output)
+    return 0
+
+
+def _mpe(args: argparse.Namespace, folder: Path) -> int:
+    from mbds_formal.fileio import atomic_write
+    from mbds_formal.marl.mpe_experiment import (
+        learning_curves,
+        mpe_doc,
+        mpe_summary,
+        read_mpe_results,
+    )
+
+    results, meta = read_mpe_results(folder)
+    if args.doc:
+        doc = Path(args.doc)
+        figs = doc.with_suffix("")
+        figs.mkdir(parents=True, exist_ok=True)
+        for task, n in sorted({(r.config.task, r.config.agents) for r in results}):
+            atomic_write(learning_curves(results, task, n), figs / f"{task}-N{n}.png")
+        text = mpe_doc(results, meta, source=str(args.dir), figures=figs.name)
+        atomic_write(text, doc)
+    text = mpe_summary(results)
     write_output(text if text.endswith("\n") else text + "\n", args.output)
     return 0

@@ -270,6 +270,9 @@ def test_bench_gr1_ctrl_c_prints_the_partial_table(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # a background job's children inherit SIGINT ignored (then Python installs no
+        # handler): give the bench the default disposition, as a terminal would
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     seen = []
     assert p.stdout is not None
