@@ -1018,6 +1018,18 @@ class PairwiseTables:
         self._pairs[key] = hit
         return hit
 
+    def _tails_safe(self, bx: Range, by: Range, t0: list, t1: list, start: int) -> bool:
+        """Whether the relative boxes ``(bx, by) + tail_1(n) - tail_0(n)`` are safe for every
+        ``n >= start`` (a shorter tail holds its last entry: at rest)."""
+        for n in range(start, max(len(t0), len(t1))):
+            (x0, y0), (x1, y1) = t0[min(n, len(t0) - 1)], t1[min(n, len(t1) - 1)]
+            if not self._box_safe(
+                (bx[0] + x1[0] - x0[1], bx[1] + x1[1] - x0[0]),
+                (by[0] + y1[0] - y0[1], by[1] + y1[1] - y0[0]),
+            ):
+                return False
+        return True
+
     def brake_invariant(self, p: tuple[int, int], v0: tuple[int, int], v1: tuple[int, int]) -> bool:
         """``T`` at a pair state: relative cell ``p``, velocity cells ``v0``, ``v1``: both
         agents braking from now on never collide (class docstring)."""
@@ -1026,40 +1038,24 @@ class PairwiseTables:
         t1 = m.brake_tail((v1[0], v1[0]), (v1[1], v1[1]))
         if t0 is None or t1 is None:
             return False
-        for n in range(max(len(t0), len(t1))):
-            (x0, y0), (x1, y1) = t0[min(n, len(t0) - 1)], t1[min(n, len(t1) - 1)]
-            if not self._box_safe(
-                (p[0] + x1[0] - x0[1], p[0] + x1[1] - x0[0]),
-                (p[1] + y1[0] - y0[1], p[1] + y1[1] - y0[0]),
-            ):
-                return False
-        return True
+        return self._tails_safe((p[0], p[0]), (p[1], p[1]), t0, t1, 0)
 
     def _brake_safe(
         self, bx: Range, by: Range, v0: tuple[int, int], v1: tuple[int, int]
     ) -> frozenset[tuple[int, int]]:
         """The ``(a, b)`` after which both agents braking forever stay safe, from relative
-        cells ``bx * by`` one step on (``terminal=True``, class docstring)."""
+        cells ``bx * by`` one step on (``terminal=True``, class docstring; ``n = 0`` is
+        ``B`` itself, which :meth:`pair` has checked)."""
         m = self.model
         tails0 = [m.brake_tail(*m.vsucc[(v0[0], v0[1], a)]) for a in self.actions]
         tails1 = [m.brake_tail(*m.vsucc[(v1[0], v1[1], b)]) for b in self.actions]
-        ok = []
-        for a, t0 in zip(self.actions, tails0, strict=True):
-            if t0 is None:
-                continue
-            for b, t1 in zip(self.actions, tails1, strict=True):
-                if t1 is None:
-                    continue
-                for n in range(1, max(len(t0), len(t1))):
-                    (x0, y0), (x1, y1) = t0[min(n, len(t0) - 1)], t1[min(n, len(t1) - 1)]
-                    if not self._box_safe(
-                        (bx[0] + x1[0] - x0[1], bx[1] + x1[1] - x0[0]),
-                        (by[0] + y1[0] - y0[1], by[1] + y1[1] - y0[0]),
-                    ):
-                        break
-                else:
-                    ok.append((a, b))
-        return frozenset(ok)
+        return frozenset(
+            (a, b)
+            for a, t0 in zip(self.actions, tails0, strict=True)
+            if t0 is not None
+            for b, t1 in zip(self.actions, tails1, strict=True)
+            if t1 is not None and self._tails_safe(bx, by, t0, t1, 1)
+        )
 
 
 class GroupTables:
