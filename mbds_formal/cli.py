@@ -33,6 +33,7 @@ COMMANDS = (
     "experiment",
     "report",
     "bench",
+    "model",
 )
 """Sub-command modules under :mod:`mbds_formal.commands`, in help order."""
 

@@ -21,6 +21,7 @@ __all__ = [
     "ExperimentError",
     "AutomatonError",
     "NotAFormulaError",
+    "ModelError",
 ]
 
 
@@ -126,3 +127,10 @@ class AutomatonError(MbdsError, ValueError):
 class NotAFormulaError(SpecError, TypeError):
     """An object handed where a formula, a term or an atom is expected is none of these
     (e.g. to the printer). (Also a ``TypeError``, which is what these were before.)"""
+
+
+class ModelError(MbdsError):
+    """A learned world model, its training data or its calibration is unusable: a
+    malformed or mismatched ``.npz`` data set or model file, a model trained for another
+    environment, a coverage level outside (0, 1), too few calibration points, or torch
+    missing (the ``learn`` extra)."""

@@ -40,8 +40,9 @@ import sys
 import time
 from pathlib import Path
 
-from mbds_formal.commands.common import positive_int
+from mbds_formal.commands.common import positive_float, positive_int
 from mbds_formal.errors import ExperimentError
+from mbds_formal.marl.executor import EXECUTORS, Executor, SweepReport, check_folder
 
 __all__ = ["add_parser", "run"]
 
@@ -121,7 +122,33 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--update-every", type=positive_int, default=None, help="mpe: override steps per update"
     )
-    p.add_argument("--jobs", type=positive_int, default=1, help="worker processes")
+    p.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        default="local",
+        help="local: this machine's processes (--jobs); ray: one Ray task per run, on a local "
+        "Ray with this machine's cores or on the cluster at --address (the ray extra)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="auto|HOST:PORT",
+        help="ray: a running Ray cluster (auto: the one `ray start` started, or RAY_ADDRESS)",
+    )
+    p.add_argument(
+        "--cpus-per-run",
+        type=positive_float,
+        default=None,
+        help="ray: the CPUs each run's task asks for (default 1)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the runs recorded in OUTPUT/runs and run only the missing ones",
+    )
+    p.add_argument(
+        "--jobs", type=positive_int, default=1, help="local: worker processes (1: this process)"
+    )
     p.add_argument("-o", "--output", default=None, help="output folder (default results/TASK)")
     p.add_argument("--out", dest="output", help=argparse.SUPPRESS)  # the old spelling
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
@@ -158,10 +185,11 @@ def _run_gridworld(args: argparse.Namespace) -> int:
         raise ExperimentError(f"--agents: {e}") from None
     from mbds_formal.envs.gridworld_maps import BUILTIN_MAPS, load_map
     from mbds_formal.limits import MAX_AGENTS, MAX_K
-    from mbds_formal.marl.experiment import RunConfig, assign_targets, parse_methods, run_experiment
+    from mbds_formal.marl.experiment import RunConfig, assign_targets, parse_methods, sweep
     from mbds_formal.marl.results import (
         compare,
         comparison_table,
+        record_codec,
         summarize,
         summary_table,
         write_results,
@@ -181,8 +209,8 @@ def _run_gridworld(args: argparse.Namespace) -> int:
         if limit.exceeded(value):
             raise ExperimentError(limit.message(f"{flag} {value}"), hint=limit.hint)
     out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise ExperimentError(f"{out} exists and is not a folder: choose another -o/--output")
+    ex = _executor(args)
+    check_folder(out)
     configs = [
         RunConfig(
             map=m,
@@ -200,12 +228,43 @@ def _run_gridworld(args: argparse.Namespace) -> int:
         for method in methods
         for seed in range(args.seeds)
     ]
-    results = run_experiment(configs, jobs=args.jobs, progress=not args.quiet)
-    files = write_results(results, out, figures=not args.no_figures)
+    report = sweep(configs, out, executor=ex, resume=args.resume, progress=not args.quiet)
+    results = report.results
+    files = write_results(
+        results,
+        out,
+        figures=not args.no_figures,
+        executor=report.executor,
+        failed=report.failed_json(record_codec()),
+    )
     sys.stdout.write(summary_table(summarize(results)))
     sys.stdout.write("\n" + comparison_table(compare(results)))
+    return _finish(report, files)
+
+
+def _executor(args: argparse.Namespace) -> Executor:
+    """The executor the flags ask for (refusing flags of the other one)."""
+    if args.executor == "ray" and args.jobs != 1:
+        raise ExperimentError(
+            f"--jobs {args.jobs} is the local executor's number of worker processes: with"
+            " --executor ray every run is one Ray task of --cpus-per-run CPUs, as many at once"
+            " as Ray has CPUs; leave --jobs out"
+        )
+    if args.executor == "local" and args.cpus_per_run is not None:
+        raise ExperimentError("--cpus-per-run is for --executor ray; locally use --jobs")
+    return Executor(
+        kind=args.executor,
+        jobs=args.jobs,
+        address=args.address,
+        cpus_per_run=1.0 if args.cpus_per_run is None else args.cpus_per_run,
+    )
+
+
+def _finish(report: SweepReport, files: list[Path]) -> int:
+    """The sweep's summary on stderr; exit 1 when a run failed."""
     print(f"wrote {', '.join(str(f) for f in files)}", file=sys.stderr)
-    return 0
+    print(report.summary(), file=sys.stderr)
+    return 1 if report.failures else 0
 
 
 def _run_mpe(args: argparse.Namespace) -> int:
@@ -252,11 +311,11 @@ def _run_mpe(args: argparse.Namespace) -> int:
             raise ExperimentError(MAX_AGENTS.message(f"--agents {n}"), hint=MAX_AGENTS.hint)
     if not (args.penalty >= 0.0 and args.penalty < float("inf")):
         raise ExperimentError(f"--penalty {args.penalty}: p must be a finite number >= 0")
-    from mbds_formal.marl.mpe_experiment import run_mpe
+    from mbds_formal.marl.mpe_experiment import record_codec, sweep_mpe
 
     out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise ExperimentError(f"{out} exists and is not a folder: choose another -o/--output")
+    ex = _executor(args)
+    check_folder(out)
     configs = [
         MpeRunConfig(
             task=task,
@@ -277,33 +336,28 @@ def _run_mpe(args: argparse.Namespace) -> int:
         for method in methods
         for seed in range(args.seeds)
     ]
-    meta = {
+    meta: dict[str, object] = {
         "command": "mbds " + shlex.join(_argv(args)),
         "machine": f"{platform.machine()}, {_cpus()} CPU(s) ({platform.platform()}), "
         f"Python {platform.python_version()}, torch {torch.__version__}",
         "jobs": args.jobs,
+        "executor": ex.describe(),
     }
     if hasattr(os, "getloadavg"):
         meta["load_start"] = os.getloadavg()[0]
     t0 = time.perf_counter()
-    done: list = []
-
-    def save(result: object) -> None:  # partial results after every run
-        done.append(result)
-        meta["wall_seconds"] = time.perf_counter() - t0
-        meta["partial"] = f"{len(done)} of {len(configs)} runs"
-        order = {c.key: i for i, c in enumerate(configs)}
-        write_mpe_results(sorted(done, key=lambda r: order[r.config.key]), out, meta=meta)
-
-    results = run_mpe(configs, jobs=args.jobs, progress=not args.quiet, on_result=save)
+    report = sweep_mpe(configs, out, executor=ex, resume=args.resume, progress=not args.quiet)
+    results = report.results
     meta["wall_seconds"] = time.perf_counter() - t0
     if hasattr(os, "getloadavg"):
         meta["load_end"] = os.getloadavg()[0]
-    meta.pop("partial", None)
+    if report.resumed:
+        meta["resumed"] = f"{report.resumed} of {len(configs)} runs from their records"
+    if report.failures:
+        meta["failed"] = report.failed_json(record_codec())
     files = write_mpe_results(results, out, figures=not args.no_figures, meta=meta)
     sys.stdout.write(mpe_summary(results))
-    print(f"wrote {', '.join(str(f) for f in files)}", file=sys.stderr)
-    return 0
+    return _finish(report, files)
 
 
 def _argv(args: argparse.Namespace) -> list[str]:
@@ -319,7 +373,17 @@ def _argv(args: argparse.Namespace) -> list[str]:
         out += ["--update-every", str(args.update_every)]
     if args.no_brake:
         out.append("--no-brake")
-    out += ["--jobs", str(args.jobs), "-o", str(args.output)]
+    if args.executor == "local":
+        out += ["--jobs", str(args.jobs)]
+    else:
+        out += ["--executor", "ray"]
+        if args.address is not None:
+            out += ["--address", args.address]
+        if args.cpus_per_run is not None:
+            out += ["--cpus-per-run", f"{args.cpus_per_run:g}"]
+    if args.resume:
+        out.append("--resume")
+    out += ["-o", str(args.output)]
     return out
 
 

@@ -11,15 +11,22 @@ An MPE results folder (``mbds experiment mpe``, schema ``mbds-mpe/1``) prints it
 table beside the paper's, the claims' verdicts and the shield overhead instead;
 ``--doc FILE.md`` writes the results document (``docs/results/mpe.md``) from it, and
 its learning-curve figures to the folder ``FILE`` without ``.md`` beside it.
+
+A folder with run records (``DIR/runs/``, one per finished run: ``mbds experiment``
+writes them as the runs finish) is read from those records, so a sweep that was
+stopped, or is still running, is reported on the runs it has; stderr says how many
+records there are, how many of them failed, and which were unreadable.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
+from typing import Any
 
 from mbds_formal.commands.common import write_output
-from mbds_formal.errors import ExperimentError
+from mbds_formal.errors import ExperimentError, FormatError
 
 __all__ = ["add_parser", "run"]
 
@@ -42,7 +49,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mbds_formal.marl.mpe_experiment import is_mpe_results
+    from mbds_formal.marl.executor import records_schema
+    from mbds_formal.marl.mpe_experiment import MPE_SCHEMA, is_mpe_results
     from mbds_formal.marl.results import (
         compare,
         comparison_table,
@@ -52,15 +60,23 @@ def run(args: argparse.Namespace) -> int:
     )
 
     folder = Path(args.dir)
-    if is_mpe_results(folder):
-        return _mpe(args, folder)
+    if folder.exists() and not folder.is_dir():
+        raise ExperimentError(f"{folder} is not a folder: give the folder mbds experiment wrote")
+    from_records = records_schema(folder)
+    if from_records == MPE_SCHEMA or (from_records is None and is_mpe_results(folder)):
+        return _mpe(args, folder, from_records is not None)
     if args.doc:
         raise ExperimentError(
             f"--doc writes the document of MPE results; {folder} holds gridworld results"
         )
-    # the episodes are optional: the totals in results.json are enough for the tables
-    episodes = (folder / "episodes.csv").is_file()
-    results = read_results(folder, episodes=episodes)
+    if from_records is not None:
+        from mbds_formal.marl.results import record_codec
+
+        results = _from_records(folder, record_codec())
+    else:
+        # the episodes are optional: the totals in results.json are enough for the tables
+        episodes = (folder / "episodes.csv").is_file()
+        results = read_results(folder, episodes=episodes)
     comparisons = comparison_table(compare(results))
     if args.comparisons:
         text = comparisons
@@ -70,16 +86,39 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _mpe(args: argparse.Namespace, folder: Path) -> int:
+def _from_records(folder: Path, codec: Any) -> list[Any]:
+    """The finished runs of ``folder/runs``; a line on stderr with what the records hold."""
+    from mbds_formal.marl.executor import load_records
+
+    outcomes, bad = load_records(folder, codec)
+    failed = [o for o in outcomes if o.failed]
+    print(
+        f"mbds report: {len(outcomes) + len(bad)} run records in {folder / 'runs'}:"
+        f" {len(outcomes) - len(failed)} finished, {len(failed)} failed, {len(bad)} unreadable"
+        + (f" (first: {bad[0]})" if bad else ""),
+        file=sys.stderr,
+    )
+    return [o.result for o in outcomes if o.result is not None]
+
+
+def _mpe(args: argparse.Namespace, folder: Path, from_records: bool) -> int:
     from mbds_formal.fileio import atomic_write
     from mbds_formal.marl.mpe_experiment import (
         learning_curves,
         mpe_doc,
         mpe_summary,
         read_mpe_results,
+        record_codec,
     )
 
-    results, meta = read_mpe_results(folder)
+    if from_records:
+        results = _from_records(folder, record_codec())
+        try:  # the command line and the machine, where the sweep got to write them
+            meta = read_mpe_results(folder)[1]
+        except FormatError:
+            meta = {}
+    else:
+        results, meta = read_mpe_results(folder)
     if args.doc:
         doc = Path(args.doc)
         figs = doc.with_suffix("")

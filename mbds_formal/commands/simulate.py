@@ -51,6 +51,10 @@ fallback* (every pair of agents can still brake to rest without colliding,
 into a state with no safe action; ``--no-terminal`` runs the plain k-step game of
 the paper, which can. ``--steps`` defaults to 25 (the episode length, mpe2's ``max_cycles``);
 ``--position-resolution``/``--velocity-resolution`` set the abstraction's cells.
+``--model MODEL --no-brake`` shields over the *learned* abstraction of a calibrated
+world model (``mbds model train``; :mod:`mbds_formal.models.abstraction`) in place
+of the given one, with the model's cells; the env's physics still moves the world
+and counts the collisions (model-based dynamic shielding).
 Proposals: ``random`` (uniform, the brake included) or ``adversarial`` (every agent
 at full thrust toward its nearest neighbour). The trace has one JSON object per
 line, as above, with ``collisions`` (the pairs nearer than the sum of the radii
@@ -147,6 +151,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         type=float,
         metavar="H",
         help="--env: velocity cell width of the abstraction (world units/s, default 0.25)",
+    )
+    p.add_argument(
+        "--model",
+        metavar="MODEL",
+        help="--env: shield over the learned abstraction of this calibrated world model "
+        "(mbds model train) instead of the given one; needs --no-brake",
     )
     return p
 
@@ -339,6 +349,7 @@ def run(args: argparse.Namespace) -> int:
         ("--no-terminal", args.no_terminal),
         ("--position-resolution", args.position_resolution is not None),
         ("--velocity-resolution", args.velocity_resolution is not None),
+        ("--model", args.model is not None),
     ):
         if given:
             raise ShieldError(f"{flag} is for the particle worlds: add --env spread|adversary")
@@ -543,9 +554,30 @@ def _run_particles(args: argparse.Namespace) -> int:
     steps = 25 if args.steps is None else args.steps
     if steps < 0:
         raise ShieldError(f"--steps must be >= 0, not {steps}")
+    if args.model is not None:
+        if not args.no_brake:
+            raise ShieldError(
+                "--model: the learned abstraction is of mpe2 without the brake (the paper's "
+                "third experiment): add --no-brake"
+            )
+        if scheme in ("cbf", "none"):
+            raise ShieldError(
+                f"--model is the abstraction a shield runs on; --scheme {scheme} uses none: "
+                "leave out --model, or use --scheme dynamic or central"
+            )
+        if args.position_resolution is not None or args.velocity_resolution is not None:
+            raise ShieldError(
+                "--model: the learned abstraction's cells are the model's (set them at "
+                "mbds model train): leave out --position-resolution / --velocity-resolution"
+            )
     _check_trace_folder(args.trace)
     propose = make_particle_proposer(args.proposals)
     env = _particle_env(args, agents, steps)
+    if args.model is not None:
+        from mbds_formal.models.abstraction import attach_model
+        from mbds_formal.models.files import load_model
+
+        attach_model(env, load_model(args.model))
     shielding = _particle_scheme(scheme, env, k, duration, terminal)
 
     records: list[dict] = []
@@ -561,6 +593,11 @@ def _run_particles(args: argparse.Namespace) -> int:
     fallback = ", brake fallback" if terminal and scheme == "dynamic" else ""
     what = {"none": "unshielded", "cbf": "CBF filter"}.get(scheme, f"{scheme} shield, k={k}")
     what += fallback
+    if args.model is not None:
+        what += f", learned abstraction {args.model}"
+        escapes = int(getattr(env.abstraction, "escapes", 0))
+        if escapes:
+            what += f" ({escapes} velocities outside its cells)"
     brake = "" if not args.no_brake else ", no brake"
     parts = [f"{result.collisions} collision(s) in {result.steps} steps"]
     if result.first_collision is not None:

@@ -112,6 +112,11 @@ class CellModel:
             one that needs more than 16384 cells per axis.
     """
 
+    offsets: dict[int, Range]
+    """Per velocity cell: the position offsets (cells) one step moves by."""
+    vsucc: dict[tuple[int, int, int], tuple[Range, Range]]
+    """Per ``(vx, vy, action)`` cell: the next velocity cells, per axis."""
+
     def __init__(
         self,
         physics: ParticlePhysics,
@@ -121,6 +126,48 @@ class CellModel:
         clearance: float,
         brake: bool,
     ) -> None:
+        self._geometry(
+            physics,
+            position_resolution=position_resolution,
+            velocity_resolution=velocity_resolution,
+            clearance=clearance,
+            brake=brake,
+        )
+        self.delta = physics.disturbance(self.clearance)
+        vcap = physics.terminal_speed(self.clearance)
+        self.nv = max(1, math.ceil((vcap + 1e-6) / self.hv))
+        if self.nv > _MAX_CELLS:
+            raise ShieldError(
+                f"velocity_resolution {self.hv} needs {self.nv} cells per sign for speeds up "
+                f"to {vcap:.3g}: use a coarser resolution (at most {_MAX_CELLS} cells)"
+            )
+        n = self.nv
+        self.offsets = {
+            j: position_offsets(physics.dt, self.hp, self.velocity_interval(j))
+            for j in range(-n, n + 1)
+        }
+        for jx in range(-n, n + 1):
+            for jy in range(-n, n + 1):
+                ix, iy = self.velocity_interval(jx), self.velocity_interval(jy)
+                for a in self.actions:
+                    ox, oy = velocity_successor(
+                        physics, ix or (0.0, 0.0), iy or (0.0, 0.0), a, self.delta
+                    )
+                    self.vsucc[(jx, jy, a)] = (self.velocity_cells(ox), self.velocity_cells(oy))
+
+    def _geometry(
+        self,
+        physics: ParticlePhysics,
+        *,
+        position_resolution: float,
+        velocity_resolution: float,
+        clearance: float,
+        brake: bool,
+    ) -> None:
+        """What does not depend on the dynamics: the cells, the collision staircase, the
+        actions, the caches (a subclass with other dynamics, such as the learned cell model
+        of :mod:`mbds_formal.models.abstraction`, calls this and fills ``nv``, ``offsets``
+        and ``vsucc`` itself)."""
         for name, v in (
             ("position_resolution", position_resolution),
             ("velocity_resolution", velocity_resolution),
@@ -136,14 +183,6 @@ class CellModel:
         self.hv = float(velocity_resolution)
         self.clearance = float(clearance)
         self.brake = brake
-        self.delta = physics.disturbance(self.clearance)
-        vcap = physics.terminal_speed(self.clearance)
-        self.nv = max(1, math.ceil((vcap + 1e-6) / self.hv))
-        if self.nv > _MAX_CELLS:
-            raise ShieldError(
-                f"velocity_resolution {self.hv} needs {self.nv} cells per sign for speeds up "
-                f"to {vcap:.3g}: use a coarser resolution (at most {_MAX_CELLS} cells)"
-            )
         reach = 2.0 * physics.radius + self.clearance
         self.q2 = math.floor((reach / self.hp) ** 2 * (1.0 + 1e-9)) + 1
         self.c = math.isqrt(self.q2 - 1) + 1
@@ -156,20 +195,9 @@ class CellModel:
         self.stair = [math.isqrt(self.q2 - 1 - (a - 1) ** 2) + 1 for a in range(1, self.c + 1)]
         """``stair[a-1]``: largest ``|Δy|`` that may collide at ``|Δx| <= a``."""
         self.actions: tuple[int, ...] = tuple(range(6 if brake else 5))
-        n = self.nv
-        self.offsets = {
-            j: position_offsets(physics.dt, self.hp, self.velocity_interval(j))
-            for j in range(-n, n + 1)
-        }
-        self.vsucc: dict[tuple[int, int, int], tuple[Range, Range]] = {}
-        for jx in range(-n, n + 1):
-            for jy in range(-n, n + 1):
-                ix, iy = self.velocity_interval(jx), self.velocity_interval(jy)
-                for a in self.actions:
-                    ox, oy = velocity_successor(
-                        physics, ix or (0.0, 0.0), iy or (0.0, 0.0), a, self.delta
-                    )
-                    self.vsucc[(jx, jy, a)] = (self.velocity_cells(ox), self.velocity_cells(oy))
+        self.nv = 0
+        self.offsets = {}
+        self.vsucc = {}
         self._reach: dict[tuple[int, int, int], Domains] = {}
         self._layers: dict[tuple[int, int], list[Domains]] = {}
         self._tails: dict[tuple[Range, Range], list[tuple[Range, Range]] | None] = {}
@@ -607,6 +635,10 @@ class ParticleAbstraction(_Cells):
         extent: the global frame's half width (world units): positions outside
             ``[-extent, extent)`` have no global abstract state.
         brake: whether action 5 is the brake (else 5 actions).
+        model: the cell tables to use instead of the ones built from ``physics`` at
+            these resolutions (the learned abstraction passes its own,
+            :class:`mbds_formal.models.abstraction.LearnedAbstraction`); its own
+            resolutions and brake flag then hold.
 
     Raises:
         ShieldError: ``n_agents < 1``, an impossible resolution, or a bad extent.
@@ -622,10 +654,11 @@ class ParticleAbstraction(_Cells):
         clearance: float = 0.01,
         extent: float = 8.0,
         brake: bool = True,
+        model: CellModel | None = None,
     ) -> None:
         if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 1:
             raise ShieldError(f"a particle world needs at least one agent, not {n_agents!r}")
-        self.model = CellModel(
+        self.model = model or CellModel(
             physics,
             position_resolution=position_resolution,
             velocity_resolution=velocity_resolution,

@@ -7,6 +7,11 @@ Methods (:data:`DEEP_METHODS`, the paper's Table 1 names plus the controls):
   (:class:`~mbds_formal.shields.dynamic.DynamicShielding` over the env's abstraction,
   look-ahead ``k``, each shield used one step) between the learner and the env; an agent
   whose proposal the shield replaced is penalised by ``penalty`` (the paper's ``p``);
+- ``maddpg+mbds``, ``ddpg+mbds``: model-based dynamic shielding, the paper's third
+  experiment: the same dynamic shield over a *learned* abstraction
+  (:class:`~mbds_formal.models.abstraction.LearnedAbstraction`: a calibrated world model
+  in place of the known physics, ``model=``), on mpe2 without the brake, the plain
+  k-step game (no brake fallback); same penalty;
 - ``maddpg+cbf``: the decentralized CBF filter
   (:meth:`~mbds_formal.shields.cbf.CBFFilter.for_env`) in the same place, with the same
   penalty for a replaced proposal (so the two differ only in the safety layer);
@@ -102,8 +107,9 @@ class DeepMethod:
     Attributes:
         name: its name (``maddpg+ds``, ...).
         learner: ``"maddpg"`` or ``"ddpg"``.
-        safety: ``"ds"`` (dynamic shield), ``"cbf"`` (the CBF filter), ``"safe"`` (a
-            collision penalty, no shield) or ``None``.
+        safety: ``"ds"`` (dynamic shield), ``"mbds"`` (dynamic shield over a learned
+            abstraction), ``"cbf"`` (the CBF filter), ``"safe"`` (a collision penalty, no
+            shield) or ``None``.
     """
 
     name: str
@@ -113,7 +119,7 @@ class DeepMethod:
     @property
     def shielded(self) -> bool:
         """A shield or filter sits between the learner and the env."""
-        return self.safety in ("ds", "cbf")
+        return self.safety in ("ds", "mbds", "cbf")
 
 
 DEEP_METHODS: dict[str, DeepMethod] = {
@@ -121,6 +127,8 @@ DEEP_METHODS: dict[str, DeepMethod] = {
     for m in (
         DeepMethod("maddpg+ds", "maddpg", "ds"),
         DeepMethod("ddpg+ds", "ddpg", "ds"),
+        DeepMethod("maddpg+mbds", "maddpg", "mbds"),
+        DeepMethod("ddpg+mbds", "ddpg", "mbds"),
         DeepMethod("maddpg+safe", "maddpg", "safe"),
         DeepMethod("ddpg+safe", "ddpg", "safe"),
         DeepMethod("maddpg+cbf", "maddpg", "cbf"),
@@ -157,6 +165,8 @@ class EpisodeStats:
         penalties: what the method subtracted from the learner's rewards, summed.
         collisions: pairs nearer than the sum of the radii after a step, summed over
             steps (``env.collisions()``).
+        collision_steps: steps after which at least one pair was that near (the
+            paper's safety rate is ``1 - collision_steps / steps``).
         interventions: agent actions the shield or filter replaced.
         shield_failures: steps in which the shield had no safe action (the proposal
             was executed).
@@ -174,6 +184,7 @@ class EpisodeStats:
     reward_per_agent: float = 0.0
     penalties: float = 0.0
     collisions: int = 0
+    collision_steps: int = 0
     interventions: int = 0
     shield_failures: int = 0
     shield_seconds: float = 0.0
@@ -200,11 +211,28 @@ def make_env(task: str, agents: int, *, max_cycles: int = 25, brake: bool = True
     )
 
 
-def make_safety(method: str, env: Any, *, k: int = 2) -> Shielding | None:
+def make_safety(method: str, env: Any, *, k: int = 2, model: Any = None) -> Shielding | None:
     """The shield (``+ds``: dynamic shielding, look-ahead ``k``, duration 1, the brake
-    fallback where the env has the brake) or filter
-    (``+cbf``) of ``method`` on ``env``; ``None`` for the others."""
+    fallback where the env has the brake; ``+mbds``: the same over the learned
+    abstraction of ``model``, which then replaces ``env.abstraction``) or filter
+    (``+cbf``) of ``method`` on ``env``; ``None`` for the others.
+
+    Raises:
+        ExperimentError: ``+mbds`` without a model.
+        ModelError: a model trained on another env
+            (:func:`~mbds_formal.models.abstraction.attach_model`).
+    """
     m = _method(method)
+    if m.safety == "mbds":
+        if model is None:
+            raise ExperimentError(
+                f"{method} shields with a learned world model: give one (mbds model train)"
+            )
+        from mbds_formal.models.abstraction import attach_model
+        from mbds_formal.shields.dynamic import DynamicShielding
+
+        attach_model(env, model)
+        return DynamicShielding(env.abstraction, k, duration=1, terminal=False)
     if m.safety == "ds":
         from mbds_formal.shields.dynamic import DynamicShielding
 
@@ -296,6 +324,7 @@ def _run_episode(
         pairs = env.collisions()
         stats.steps += 1
         stats.collisions += len(pairs)
+        stats.collision_steps += int(bool(pairs))
         stats.interventions += int(sum(replaced))
         stats.reward += float(sum(rewards.values()))
         shaped = {}
@@ -342,6 +371,7 @@ def train(
     learner: ActorCritic | None = None,
     checkpoint: str | Path | None = None,
     progress: Callable[[EpisodeStats], None] | None = None,
+    model: Any = None,
 ) -> list[EpisodeStats]:
     """Train ``method`` on ``task`` with ``agents`` agents for ``episodes`` episodes.
 
@@ -360,6 +390,8 @@ def train(
             e.g. for :func:`evaluate`) instead of a new one from ``seed`` and ``config``.
         checkpoint: a folder to save the trained learner to.
         progress: called with each episode's stats when it ends.
+        model: the learned world model ``+mbds`` shields with
+            (:func:`mbds_formal.models.files.load_model`).
 
     Returns:
         One :class:`EpisodeStats` per episode.
@@ -383,7 +415,7 @@ def train(
                 f"the learner is for {list(learner.spaces.agents)} with sizes "
                 f"{list(learner.spaces.obs_sizes)}, the env has {Spaces.of(env)}"
             )
-        shielding = make_safety(method, env, k=k)
+        shielding = make_safety(method, env, k=k, model=model)
         out = []
         for e in range(int(episodes)):
             stats = EpisodeStats(episode=e, seed=_episode_seed(int(seed), e))
@@ -409,6 +441,7 @@ def evaluate(
     penalty: float = DEFAULT_PENALTY,
     brake: bool = True,
     progress: Callable[[EpisodeStats], None] | None = None,
+    model: Any = None,
 ) -> list[EpisodeStats]:
     """The paper's testing phase: ``runs`` episodes of ``learner`` with exploration off
     and no training, the shield or filter still on where ``method`` has one.
@@ -427,7 +460,7 @@ def evaluate(
             f"{list(learner.spaces.obs_sizes)}, the env has {Spaces.of(env)}"
         )
     with _deterministic_torch():
-        shielding = make_safety(method, env, k=k)
+        shielding = make_safety(method, env, k=k, model=model)
         out = []
         for r in range(int(runs)):
             stats = EpisodeStats(episode=r, seed=_episode_seed(int(seed), _TEST, r))

@@ -32,8 +32,11 @@ agents, one per agent and none on the agent's own start, drawn once per run
 from a generator seeded with the run's seed (:func:`assign_targets`); every
 episode of the run uses it, and the results record it (``RunResult.goals``).
 
-Runs are independent and seeded (``numpy.random.default_rng(seed)``);
-:func:`run_experiment` runs them in worker processes. What a run leaves behind —
+Runs are independent and seeded (``numpy.random.default_rng(seed)``), so a run's
+numbers do not depend on where it runs: :func:`sweep` runs them on an executor of
+:mod:`mbds_formal.marl.executor` (this process, local worker processes, or Ray), with
+one record per run in the results folder; :func:`run_experiment` is the same in local
+worker processes, without records. What a run leaves behind —
 :class:`RunResult`, the summaries, the significance tests and the files — is
 :mod:`mbds_formal.marl.results`.
 """
@@ -41,17 +44,23 @@ Runs are independent and seeded (``numpy.random.default_rng(seed)``);
 from __future__ import annotations
 
 import functools
-import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
 
 import numpy as np
 
 from mbds_formal.envs.gridworld_maps import Cell, GridMap, load_map
 from mbds_formal.errors import ExperimentError
+from mbds_formal.marl.executor import Executor, Outcome, RunBar, SweepReport, run_sweep
 from mbds_formal.marl.learners import Transition
-from mbds_formal.marl.results import TARGETS, EpisodeRecord, RunConfig, RunResult
+from mbds_formal.marl.results import (
+    TARGETS,
+    EpisodeRecord,
+    RunConfig,
+    RunResult,
+    record_codec,
+)
 from mbds_formal.shields.interface import supports
 
 __all__ = [
@@ -66,6 +75,7 @@ __all__ = [
     "parse_methods",
     "run_one",
     "run_experiment",
+    "sweep",
 ]
 
 LEARNERS = ("cq", "iql")
@@ -281,8 +291,8 @@ def run_one(cfg: RunConfig) -> RunResult:
 
 
 # ---------------------------------------------------------------- many runs
-class _Progress:
-    """A one-line progress bar on stderr: ``done/total``, elapsed, and an ETA.
+class _Progress(RunBar[RunConfig]):
+    """The progress bar of a gridworld sweep (:class:`~mbds_formal.marl.executor.RunBar`).
 
     Runs cost very different times (a centralized shield's run can take a hundred
     times an unshielded one), so the ETA sums, over the runs still to do, the mean
@@ -291,56 +301,41 @@ class _Progress:
     method still to run has finished once, no ETA is shown.
     """
 
-    def __init__(self, configs: Sequence[RunConfig], enabled: bool, jobs: int = 1) -> None:
-        self.total, self.done, self.enabled = len(configs), 0, enabled
-        self.jobs = max(1, jobs)
-        self.t0 = time.perf_counter()
-        self.left: dict[tuple[str, str], int] = {}
-        for c in configs:
-            self.left[(c.map, c.method)] = self.left.get((c.map, c.method), 0) + 1
-        self.cost: dict[object, list[float]] = {}
-
-    def eta(self) -> float | None:
-        """Seconds still to go, or ``None`` while some method has no finished run."""
-        total, runs = 0.0, 0
-        for (m, method), n in self.left.items():
-            if not n:
-                continue
-            seen = self.cost.get((m, method)) or self.cost.get(method)
-            if not seen:
-                return None
-            total += n * sum(seen) / len(seen)
-            runs += n
-        return total / min(self.jobs, runs) if runs else 0.0
-
-    def update(self, cfg: RunConfig, seconds: float) -> None:
-        self.done += 1
-        self.left[(cfg.map, cfg.method)] -= 1
-        self.cost.setdefault((cfg.map, cfg.method), []).append(seconds)
-        self.cost.setdefault(cfg.method, []).append(seconds)
-        if not self.enabled:
-            return
-        el = time.perf_counter() - self.t0
-        eta = self.eta()
-        shown = "ETA after one run of each method" if eta is None else f"ETA {_clock(eta)}"
-        width = 24
-        fill = int(width * self.done / self.total)
-        bar = "#" * fill + "-" * (width - fill)
-        label = f"{cfg.map} {cfg.method} seed {cfg.seed}"
-        sys.stderr.write(
-            f"\r[{bar}] {self.done}/{self.total} runs  {_clock(el)} elapsed"
-            f"  {shown:<32}  {label[:40]:<40}"
+    def __init__(
+        self, configs: Sequence[RunConfig], enabled: bool, jobs: int = 1, resumed: int = 0
+    ) -> None:
+        super().__init__(
+            configs,
+            enabled,
+            jobs,
+            groups=lambda c: ((c.map, c.method), c.method),
+            label=lambda c: f"{c.map} {c.method} seed {c.seed}",
+            resumed=resumed,
         )
-        if self.done == self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
 
 
-def _clock(s: float) -> str:
-    """``1h05m``, ``12m30s`` or ``45s``."""
-    m, sec = divmod(int(round(s)), 60)
-    h, m = divmod(m, 60)
-    return f"{h}h{m:02d}m" if h else f"{m}m{sec:02d}s" if m else f"{sec}s"
+def sweep(
+    configs: Iterable[RunConfig],
+    folder: Path | None,
+    *,
+    executor: Executor | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> SweepReport[RunConfig, RunResult]:
+    """Run every configuration on ``executor`` (:func:`mbds_formal.marl.executor.run_sweep`),
+    with a record per run in ``folder/runs`` (``resume``: keep the finished ones).
+
+    Raises:
+        ExperimentError: see :func:`~mbds_formal.marl.executor.run_sweep`.
+    """
+    ex = executor or Executor()
+
+    def bar(todo: list[RunConfig], resumed: int) -> _Progress:
+        return _Progress(todo, progress, ex.slots(), resumed)
+
+    return run_sweep(
+        configs, run_one, record_codec(), folder, executor=ex, resume=resume, progress=bar
+    )
 
 
 def run_experiment(
@@ -350,24 +345,30 @@ def run_experiment(
     progress: bool = True,
     on_result: Callable[[RunResult], None] | None = None,
 ) -> list[RunResult]:
-    """Run every configuration (in ``jobs`` worker processes); results in input order."""
-    cfgs = list(configs)
-    bar = _Progress(cfgs, progress, jobs)
-    out: list[RunResult | None] = [None] * len(cfgs)
+    """Run every configuration (in ``jobs`` worker processes); results in input order.
 
-    if jobs <= 1:
-        for n, c in enumerate(cfgs):
-            out[n] = run_one(c)
-            if on_result:
-                on_result(out[n])  # type: ignore[arg-type]
-            bar.update(c, out[n].seconds)  # type: ignore[union-attr]
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futs = {pool.submit(run_one, c): n for n, c in enumerate(cfgs)}
-            for f in as_completed(futs):
-                n = futs[f]
-                out[n] = f.result()
-                if on_result:
-                    on_result(out[n])  # type: ignore[arg-type]
-                bar.update(cfgs[n], out[n].seconds)  # type: ignore[union-attr]
-    return [r for r in out if r is not None]
+    Raises:
+        ExperimentError: a run failed (the message names each failed run and its error).
+    """
+    ex = Executor(jobs=jobs)
+
+    def bar(todo: list[RunConfig], resumed: int) -> _Progress:
+        return _Progress(todo, progress, jobs, resumed)
+
+    def seen(o: Outcome[RunConfig, RunResult]) -> None:
+        if on_result and o.result is not None:
+            on_result(o.result)
+
+    report = run_sweep(
+        configs, run_one, record_codec(), None, executor=ex, progress=bar, on_outcome=seen
+    )
+    if report.failures:
+        raise ExperimentError(
+            f"{len(report.failures)} of {len(report.outcomes)} runs failed: "
+            + "; ".join(f"{_label(o.config)}: {o.error_type}: {o.error}" for o in report.failures)
+        )
+    return report.results
+
+
+def _label(c: RunConfig) -> str:
+    return f"{c.map} {c.method} seed {c.seed}"

@@ -54,8 +54,7 @@ import queue as queue_mod
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +62,7 @@ import numpy as np
 
 from mbds_formal.errors import ExperimentError, FormatError
 from mbds_formal.fileio import atomic_write, read_text
+from mbds_formal.marl.executor import Executor, Outcome, RecordCodec, SweepReport, run_sweep
 from mbds_formal.marl.results import ALPHA, welch
 
 __all__ = [
@@ -87,8 +87,10 @@ __all__ = [
     "parse_agents",
     "parse_list",
     "read_mpe_results",
+    "record_codec",
     "run_mpe",
     "run_mpe_one",
+    "sweep_mpe",
     "same_policies",
     "table_rows",
     "write_mpe_results",
@@ -334,7 +336,8 @@ def run_mpe_one(
     cfg: MpeRunConfig, index: int = 0, progress: Callable[[int, str, int], None] | None = None
 ) -> MpeRunResult:
     """Train and test one configuration; ``progress(index, phase, episode)`` after each
-    episode (in a worker process, the episodes go to the parent's progress queue).
+    episode (without, in a local worker process, ``(cfg.key, phase, episode)`` goes to the
+    parent's progress queue; on Ray, nowhere).
 
     Raises:
         ExperimentError: a bad method, task or number.
@@ -344,10 +347,10 @@ def run_mpe_one(
     from mbds_formal.marl.maddpg import MADDPGConfig
 
     if progress is None and _QUEUE is not None:
-        q = _QUEUE
+        q, key = _QUEUE, cfg.key
 
         def progress(i: int, phase: str, e: int) -> None:
-            q.put((i, phase, e))
+            q.put((key, phase, e))
 
     cls = MADDPGConfig if cfg.method.startswith("maddpg") else DDPGConfig
     values: dict[str, Any] = {
@@ -405,8 +408,17 @@ class _Progress:
     N's other methods, or another N's scaled by ``(N / N')^2``. In a worker process a
     run's first episode is timed from when the parent first hears of the run."""
 
-    def __init__(self, cfgs: Sequence[MpeRunConfig], enabled: bool, jobs: int) -> None:
+    def __init__(
+        self,
+        cfgs: Sequence[MpeRunConfig],
+        enabled: bool,
+        jobs: int,
+        resumed: int = 0,
+        timed_starts: bool = True,
+    ) -> None:
         self.cfgs, self.enabled, self.jobs = list(cfgs), enabled, max(1, jobs)
+        self.index = {c.key: i for i, c in enumerate(self.cfgs)}
+        self.failed, self.resumed, self.timed_starts = 0, resumed, timed_starts
         self.t0 = time.perf_counter()
         self.total_eps = sum(c.episodes + c.test_runs for c in cfgs)
         self.done_eps = 0
@@ -415,13 +427,13 @@ class _Progress:
         self.last: dict[int, float] = {}
         self.cost: dict[tuple[str, int, str], list[float]] = {}
         self.left = {i: c.episodes + c.test_runs for i, c in enumerate(cfgs)}
-        self.started: dict[int, float] = {}
+        self.began: dict[int, float] = {}
         self.shown = 0.0
 
     def episode(self, i: int, phase: str, e: int) -> None:
         now = time.perf_counter()
         c = self.cfgs[i]
-        dt = now - self.last.get(i, self.started.setdefault(i, now))
+        dt = now - self.last.get(i, self.began.setdefault(i, now))
         self.last[i] = now
         self.cost.setdefault((c.task, c.agents, c.method), []).append(max(dt, 0.0))
         self.done_eps += 1
@@ -430,13 +442,28 @@ class _Progress:
         self.draw()
 
     def start(self, i: int) -> None:
-        self.started[i] = time.perf_counter()
+        self.began[i] = time.perf_counter()
 
-    def run_done(self, i: int) -> None:
+    def run_done(self, i: int, failed: bool = False) -> None:
         self.done_runs += 1
+        self.failed += failed
         self.at.pop(i, None)
         self.left[i] = 0
         self.draw(force=True)
+
+    def put(self, item: tuple[tuple[str, int, str, int], str, int]) -> None:
+        """An episode of the run with key ``item[0]`` (the worker's queue message)."""
+        key, phase, e = item
+        if key in self.index:
+            self.episode(self.index[key], phase, e)
+
+    # the sweep's progress protocol (:class:`mbds_formal.marl.executor.SweepProgress`)
+    def started(self, i: int) -> None:
+        if self.timed_starts:  # in this process: a run starts when it is handed over
+            self.start(i)
+
+    def finished(self, i: int, outcome: Any) -> None:
+        self.run_done(i, bool(outcome.failed))
 
     def eta(self) -> float | None:
         total = 0.0
@@ -478,13 +505,108 @@ class _Progress:
             f"s{self.cfgs[i].seed} {ph} {e + 1}"
             for i, (ph, e) in sorted(self.at.items())[:2]
         )
+        extra = f" {self.failed} failed" if self.failed else ""
+        extra += f" ({self.resumed} resumed)" if self.resumed else ""
         sys.stderr.write(
-            f"\r[{bar}] {self.done_runs}/{len(self.cfgs)} runs {self.done_eps}/{self.total_eps}"
-            f" episodes  {_clock(now - self.t0)}  {shown:<30} {running[:70]:<70}"
+            f"\r[{bar}] {self.done_runs}/{len(self.cfgs)} runs{extra} {self.done_eps}/"
+            f"{self.total_eps} episodes  {_clock(now - self.t0)}  {shown:<30} {running[:70]:<70}"
         )
         if self.done_runs == len(self.cfgs):
             sys.stderr.write("\n")
         sys.stderr.flush()
+
+
+def _mpe_task(cfg: MpeRunConfig) -> MpeRunResult:
+    """One run, as the executor calls it (episodes to :data:`_QUEUE` where it is set)."""
+    return run_mpe_one(cfg)
+
+
+def _costliest_first(c: MpeRunConfig) -> int:
+    # the costliest runs first (most agents, most episodes), so that no long run is left
+    # alone at the end; the results keep the input order
+    return -c.agents * c.episodes
+
+
+def sweep_mpe(
+    configs: Sequence[MpeRunConfig],
+    folder: Path | None,
+    *,
+    executor: Executor | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    on_outcome: Callable[[Outcome[MpeRunConfig, MpeRunResult]], None] | None = None,
+) -> SweepReport[MpeRunConfig, MpeRunResult]:
+    """Run every configuration on ``executor`` (:func:`mbds_formal.marl.executor.run_sweep`),
+    with a record per run in ``folder/runs`` (``resume``: keep the finished ones).
+
+    The progress bar counts episodes where the runs run in this machine's processes (the
+    local executor); on Ray it counts finished runs only (a run's episodes stay in its
+    worker: forwarding each one would cost a remote call per episode).
+
+    Raises:
+        ExperimentError: see :func:`~mbds_formal.marl.executor.run_sweep`.
+    """
+    global _QUEUE
+    ex = executor or Executor()
+    if ex.kind == "local" and ex.mp_context is None:
+        # spawn: fresh interpreters (no torch state forked from the parent)
+        ex = replace(ex, mp_context="spawn")
+    holder: list[_Progress] = []
+    worker_init = None
+    poll = None
+    pool = ex.kind == "local" and ex.jobs > 1 and len(configs) > 1
+    if ex.kind == "ray":
+        from mbds_formal.marl.executor import RunBar
+
+        def bar(todo: list[MpeRunConfig], resumed: int) -> Any:
+            return RunBar(
+                todo,
+                progress,
+                ex.slots(),
+                groups=lambda c: ((c.task, c.agents, c.method), (c.agents, c.method), c.agents),
+                label=lambda c: f"{c.task} N={c.agents} {c.method} seed {c.seed}",
+                resumed=resumed,
+            )
+
+    else:
+
+        def bar(todo: list[MpeRunConfig], resumed: int) -> Any:
+            holder.append(_Progress(todo, progress, ex.jobs, resumed, timed_starts=not pool))
+            return holder[0]
+
+    if pool:
+        q = multiprocessing.get_context(ex.mp_context).Queue()
+        worker_init = (_init_worker, (q,))
+
+        def poll() -> None:
+            if holder:
+                _drain(q, holder[0])
+
+    class _Direct:  # in this process: the episodes go straight to the bar
+        def put(self, item: Any) -> None:
+            if holder:
+                holder[0].put(item)
+
+    in_process = ex.kind == "local" and not pool
+    if in_process:
+        _QUEUE = _Direct()
+    try:
+        return run_sweep(
+            configs,
+            _mpe_task,
+            record_codec(),
+            folder,
+            executor=ex,
+            resume=resume,
+            progress=bar,
+            on_outcome=on_outcome,
+            priority=_costliest_first,
+            worker_init=worker_init,
+            poll=poll,
+        )
+    finally:
+        if in_process:
+            _QUEUE = None
 
 
 def run_mpe(
@@ -496,51 +618,34 @@ def run_mpe(
 ) -> list[MpeRunResult]:
     """Run every configuration (in ``jobs`` worker processes, each run in one); results in
     input order. A run's numbers do not depend on ``jobs`` (every run is seeded alone and
-    torch runs with one thread, deterministically: :mod:`mbds_formal.marl.deep_loop`)."""
-    cfgs = list(configs)
-    bar = _Progress(cfgs, progress, jobs)
-    out: list[MpeRunResult | None] = [None] * len(cfgs)
-    if jobs <= 1 or len(cfgs) <= 1:
-        for i, c in enumerate(cfgs):
-            bar.start(i)
-            out[i] = run_mpe_one(c, i, bar.episode)
-            bar.run_done(i)
-            if on_result:
-                on_result(out[i])  # type: ignore[arg-type]
-        return [r for r in out if r is not None]
-    # spawn: fresh interpreters (no torch state forked from the parent)
-    ctx = multiprocessing.get_context("spawn")
-    q = ctx.Queue()
-    with ProcessPoolExecutor(
-        max_workers=jobs, mp_context=ctx, initializer=_init_worker, initargs=(q,)
-    ) as pool:
-        # the costliest runs first (most agents, most episodes), so that no long run is
-        # left alone at the end; the results keep the input order
-        order = sorted(range(len(cfgs)), key=lambda i: -cfgs[i].agents * cfgs[i].episodes)
-        futs: dict[Future[MpeRunResult], int] = {
-            pool.submit(run_mpe_one, cfgs[i], i): i for i in order
-        }
-        pending = set(futs)
-        while pending:
-            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            _drain(q, bar)
-            for f in done:
-                i = futs[f]
-                out[i] = f.result()
-                bar.run_done(i)
-                if on_result:
-                    on_result(out[i])  # type: ignore[arg-type]
-    _drain(q, bar)
-    return [r for r in out if r is not None]
+    torch runs with one thread, deterministically: :mod:`mbds_formal.marl.deep_loop`).
+
+    Raises:
+        ExperimentError: a run failed (the message names each failed run and its error).
+    """
+
+    def seen(o: Outcome[MpeRunConfig, MpeRunResult]) -> None:
+        if on_result and o.result is not None:
+            on_result(o.result)
+
+    report = sweep_mpe(
+        configs, None, executor=Executor(jobs=jobs), progress=progress, on_outcome=seen
+    )
+    if report.failures:
+        raise ExperimentError(
+            f"{len(report.failures)} of {len(report.outcomes)} runs failed: "
+            + "; ".join(f"{_label(o.config)}: {o.error_type}: {o.error}" for o in report.failures)
+        )
+    return report.results
 
 
 def _drain(q: Any, bar: _Progress) -> None:
     while True:
         try:
-            i, phase, e = q.get_nowait()
+            item = q.get_nowait()
         except queue_mod.Empty:
             return
-        bar.episode(i, phase, e)
+        bar.put(item)
 
 
 # ---------------------------------------------------------------- tables and claims
@@ -1118,6 +1223,15 @@ def same_policies(results: Sequence[MpeRunResult]) -> str:
     )
 
 
+def _ran_on(meta: Mapping[str, Any]) -> str:
+    """Which executor ran the sweep, for the results doc (results written before there
+    were executors ran on the local one)."""
+    ex = str(meta.get("executor") or "local")
+    if ex.startswith("local"):
+        return f"with the local executor (`--jobs {meta.get('jobs', '?')}`)"
+    return f"on {ex} (`--executor ray`)"
+
+
 def mpe_doc(
     results: Sequence[MpeRunResult],
     meta: Mapping[str, Any],
@@ -1171,7 +1285,7 @@ def mpe_doc(
         "## What ran\n",
         f"- Command: `{meta.get('command', '(not recorded)')}`",
         f"- Machine: {meta.get('machine', '(not recorded)')}; wall time "
-        f"{_clock(float(meta.get('wall_seconds', 0.0)))} with `--jobs {meta.get('jobs', '?')}`; "
+        f"{_clock(float(meta.get('wall_seconds', 0.0)))} {_ran_on(meta)}; "
         f"{_clock(total)} of run time summed over {len(results)} runs"
         + (
             f"; load average {meta['load_start']:.1f} at the start, {meta['load_end']:.1f} at"
@@ -1258,3 +1372,88 @@ def mpe_doc(
         f" {per_episode}\n",
     ]
     return "\n".join(parts)
+
+
+# ---------------------------------------------------------------- run records
+_EPISODE_KINDS = {f.name: f.type for f in fields(MpeEpisode)}
+
+
+def _config_from_json(doc: dict[str, Any]) -> MpeRunConfig:
+    unknown = set(doc) - _CONFIG_FIELDS
+    if unknown:
+        raise ValueError(f"unknown configuration field(s) {', '.join(sorted(unknown))}")
+    cfg = MpeRunConfig(**doc)
+    if not isinstance(cfg.learner, dict):
+        raise ValueError("'learner' is not an object")
+    return cfg
+
+
+def _config_json(cfg: MpeRunConfig) -> dict[str, Any]:
+    c = asdict(cfg)
+    c["learner"] = _jsonable(dict(cfg.learner))
+    return c
+
+
+def _record_result(r: MpeRunResult) -> dict[str, Any]:
+    """A run as its record's ``result``: every training and testing episode (rows of
+    :class:`MpeEpisode`'s fields, in order) and the three timings."""
+    names = list(_EPISODE_KINDS)
+    return {
+        "train": [[getattr(e, n) for n in names] for e in r.train],
+        "test": [[getattr(e, n) for n in names] for e in r.test],
+        "train_seconds": r.train_seconds,
+        "test_seconds": r.test_seconds,
+        "seconds": r.seconds,
+    }
+
+
+def _episodes_from(rows: Any, phase: str, want: int) -> list[MpeEpisode]:
+    if not isinstance(rows, list) or len(rows) != want:
+        have = len(rows) if isinstance(rows, list) else 0
+        raise ValueError(f"{have} of the run's {want} {phase} episodes")
+    out = []
+    for n, row in enumerate(rows):
+        if not isinstance(row, list) or len(row) != len(_EPISODE_KINDS) or row[0] != phase:
+            raise ValueError(f"{phase} episode {n} is not a row of {len(_EPISODE_KINDS)} values")
+        vals: dict[str, Any] = {}
+        for (name, kind), v in zip(_EPISODE_KINDS.items(), row, strict=True):
+            if kind != "str" and (isinstance(v, bool) or not isinstance(v, int | float)):
+                raise ValueError(f"{phase} episode {n}: {name} is not a number")
+            vals[name] = v if kind == "str" else int(v) if kind == "int" else float(v)
+        out.append(MpeEpisode(**vals))
+    return out
+
+
+def _result_from_record(doc: dict[str, Any], cfg: MpeRunConfig) -> MpeRunResult:
+    return MpeRunResult(
+        cfg,
+        train=_episodes_from(doc["train"], "train", cfg.episodes),
+        test=_episodes_from(doc["test"], "test", cfg.test_runs),
+        train_seconds=float(doc["train_seconds"]),
+        test_seconds=float(doc["test_seconds"]),
+        seconds=float(doc["seconds"]),
+    )
+
+
+def _label(c: MpeRunConfig) -> str:
+    return f"{c.task} N={c.agents} {c.method} seed {c.seed}"
+
+
+def _order(c: MpeRunConfig) -> tuple[int, int, int, str, int]:
+    t = MPE_TASKS.index(c.task) if c.task in MPE_TASKS else len(MPE_TASKS)
+    m = MPE_METHODS.index(c.method) if c.method in MPE_METHODS else len(MPE_METHODS)
+    return (t, c.agents, m, c.method, c.seed)
+
+
+def record_codec() -> RecordCodec[MpeRunConfig, MpeRunResult]:
+    """The :class:`~mbds_formal.marl.executor.RecordCodec` of MPE runs (schema
+    :data:`MPE_SCHEMA`): a record's ``result`` holds every episode of the run."""
+    return RecordCodec(
+        schema=MPE_SCHEMA,
+        config_to_json=_config_json,
+        config_from_json=_config_from_json,
+        result_to_json=_record_result,
+        result_from_json=_result_from_record,
+        label=_label,
+        order=_order,
+    )

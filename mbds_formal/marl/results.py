@@ -59,6 +59,7 @@ __all__ = [
     "compare",
     "comparison_table",
     "read_results",
+    "record_codec",
     "summarize",
     "summary_table",
     "welch",
@@ -434,8 +435,44 @@ def _run_key(c: RunConfig) -> tuple[str, str, int, str]:
     return (c.map, c.method, c.seed, c.targets)
 
 
-def write_results(results: Sequence[RunResult], out: Path, *, figures: bool = True) -> list[Path]:
+def _run_json(r: RunResult) -> dict[str, Any]:
+    """One entry of ``results.json``'s ``runs``."""
+    return {
+        "config": asdict(r.config),
+        "goals": [list(g) for g in r.goals],
+        "collisions": r.collisions,
+        "interventions_learning": r.interventions,
+        "violations": r.violations,
+        "max_return": r.max_return,
+        "best_steps": r.best_steps,
+        "final_steps": r.final_steps,
+        "eval": {
+            "return": r.eval_return,
+            "steps": r.eval_steps,
+            "arrived": r.eval_arrived,
+            "collisions": r.eval_collisions,
+            "violations": r.eval_violations,
+            "interventions": r.eval_interventions,
+        },
+        "solo_seconds": r.solo_seconds,
+        "seconds": r.seconds,
+        "shield_counters_learning_and_eval": r.shield_counters,
+    }
+
+
+def write_results(
+    results: Sequence[RunResult],
+    out: Path,
+    *,
+    figures: bool = True,
+    executor: str | None = None,
+    failed: Sequence[dict[str, Any]] = (),
+) -> list[Path]:
     """Write ``episodes.csv``, ``results.json``, ``summary.md`` and (optionally) figures.
+
+    ``executor`` (what ran the sweep, :meth:`mbds_formal.marl.executor.Executor.describe`)
+    and ``failed`` (the runs that failed: configuration and error) go into
+    ``results.json`` as they are, under those names, where given.
 
     Returns:
         The files written.
@@ -469,38 +506,19 @@ def write_results(results: Sequence[RunResult], out: Path, *, figures: bool = Tr
     written.append(p)
     rows = summarize(results)
     comps = compare(results)
-    doc = {
+    doc: dict[str, Any] = {
         "schema": SCHEMA,
-        "runs": [
-            {
-                "config": asdict(r.config),
-                "goals": [list(g) for g in r.goals],
-                "collisions": r.collisions,
-                "interventions_learning": r.interventions,
-                "violations": r.violations,
-                "max_return": r.max_return,
-                "best_steps": r.best_steps,
-                "final_steps": r.final_steps,
-                "eval": {
-                    "return": r.eval_return,
-                    "steps": r.eval_steps,
-                    "arrived": r.eval_arrived,
-                    "collisions": r.eval_collisions,
-                    "violations": r.eval_violations,
-                    "interventions": r.eval_interventions,
-                },
-                "solo_seconds": r.solo_seconds,
-                "seconds": r.seconds,
-                "shield_counters_learning_and_eval": r.shield_counters,
-            }
-            for r in results
-        ],
+        "runs": [_run_json(r) for r in results],
         "summary": rows,
         "comparisons": [
             {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in asdict(c).items()}
             for c in comps
         ],
     }
+    if executor is not None:
+        doc["executor"] = executor
+    if failed:
+        doc["failed"] = list(failed)
     p = out / "results.json"
     atomic_write(json.dumps(doc, indent=1, default=float) + "\n", p)
     written.append(p)
@@ -692,3 +710,73 @@ def read_results(folder: Path, *, episodes: bool = True) -> list[RunResult]:
     if episodes:
         _read_episodes(Path(folder) / "episodes.csv", runs)
     return list(runs.values())
+
+
+# ---------------------------------------------------------------- run records
+_EPISODE_FIELDS = [f.name for f in fields(EpisodeRecord)]
+_SCHEME_ORDER = ("", "fs", "ds", "cs")
+
+
+def _config_from_json(doc: dict[str, Any]) -> RunConfig:
+    unknown = set(doc) - _CONFIG_FIELDS
+    if unknown:
+        raise ValueError(f"unknown configuration field(s) {', '.join(sorted(unknown))}")
+    cfg = RunConfig(**doc)
+    if cfg.targets not in TARGETS:
+        raise ValueError(f"targets {cfg.targets!r} is not one of {', '.join(TARGETS)}")
+    return cfg
+
+
+def _record_result(r: RunResult) -> dict[str, Any]:
+    """A run as its record's ``result``: ``results.json``'s entry without the configuration
+    (the record has it) and with every episode (``episodes``: rows of
+    :class:`EpisodeRecord`'s fields, in order)."""
+    doc = _run_json(r)
+    del doc["config"]
+    doc["episodes"] = [[getattr(e, n) for n in _EPISODE_FIELDS] for e in r.episodes]
+    return doc
+
+
+def _result_from_record(doc: dict[str, Any], cfg: RunConfig) -> RunResult:
+    r = _run_from_json({**doc, "config": asdict(cfg)}, 1, "<run record>")
+    rows = doc["episodes"]
+    if not isinstance(rows, list) or len(rows) != cfg.episodes:
+        have = len(rows) if isinstance(rows, list) else 0
+        raise ValueError(f"{have} of the run's {cfg.episodes} episodes")
+    kinds = (int, float, int, int, bool, int, float, int)
+    for n, row in enumerate(rows):
+        if not isinstance(row, list) or len(row) != len(kinds) or row[0] != n:
+            raise ValueError(f"episode {n} is not a row of {len(kinds)} values")
+        if any(isinstance(v, bool) != (k is bool) for v, k in zip(row, kinds, strict=True)):
+            raise ValueError(f"episode {n} has a value of the wrong type")
+        r.episodes.append(EpisodeRecord(*(k(v) for v, k in zip(row, kinds, strict=True))))
+    r.recorded = {}
+    return r
+
+
+def _label(c: RunConfig) -> str:
+    tail = "" if c.targets == "fixed" else f" ({c.targets} targets)"
+    return f"{c.map} {c.method} seed {c.seed}{tail}"
+
+
+def _order(c: RunConfig) -> tuple[Any, ...]:
+    learner, _, scheme = c.method.partition("+")
+    rank = _SCHEME_ORDER.index(scheme) if scheme in _SCHEME_ORDER else len(_SCHEME_ORDER)
+    return (c.map, c.targets, learner, rank, scheme, c.seed, c.agents)
+
+
+def record_codec() -> Any:
+    """The :class:`~mbds_formal.marl.executor.RecordCodec` of gridworld runs (schema
+    :data:`SCHEMA`): a record's ``result`` is the run's ``results.json`` entry and its
+    episodes."""
+    from mbds_formal.marl.executor import RecordCodec
+
+    return RecordCodec(
+        schema=SCHEMA,
+        config_to_json=asdict,
+        config_from_json=_config_from_json,
+        result_to_json=_record_result,
+        result_from_json=_result_from_record,
+        label=_label,
+        order=_order,
+    )

@@ -331,7 +331,18 @@ def test_numeric_flags_are_validated(argv, needle):
 
 # ----------------------------------------------------------------------- help text
 
-COMMANDS = ["", "demo", "compile", "solve", "synth", "inspect", "check", "experiment", "bench"]
+COMMANDS = [
+    "",
+    "demo",
+    "compile",
+    "solve",
+    "synth",
+    "inspect",
+    "check",
+    "experiment",
+    "bench",
+    "model",
+]
 
 
 @pytest.mark.parametrize("command", COMMANDS + ["bench ltl", "bench gr1", "bench shields"])

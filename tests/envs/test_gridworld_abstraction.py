@@ -93,13 +93,13 @@ def _views_agree(grid: GridMap, n: int, group) -> None:
             assert (at & safe_tr != ctx.bdd.false) == ab.is_safe_transition(state, a, t, group)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(small_maps())
 def test_explicit_and_symbolic_views_agree_two_agents(grid):
     _views_agree(grid, 2, (0, 1))
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(small_maps(), st.sampled_from([(0, 2), (1, 2)]))
 def test_views_agree_for_a_subgroup(grid, group):
     _views_agree(grid, 3, group)

@@ -266,8 +266,9 @@ def test_the_same_seed_gives_the_same_updates(name):
 
 
 @pytest.mark.parametrize("task", ["spread", "adversary"])
-@pytest.mark.parametrize("method", sorted(DEEP_METHODS))
+@pytest.mark.parametrize("method", sorted(m for m in DEEP_METHODS if not m.endswith("+mbds")))
 def test_every_method_trains_and_tests_at_n4(method, task):
+    """Every method but ``+mbds`` (it needs a world model: tests/models/)."""
     m = DEEP_METHODS[method]
     learner = make_learner(method, task, 4, 0, config=tiny(m.learner))
     stats = train(method, task, 4, 0, 2, learner=learner)

@@ -1,0 +1,412 @@
+"""The learned abstraction: the particle abstraction's cells with a calibrated world
+model's successors in place of the known physics.
+
+:class:`~mbds_formal.envs.particle_abstraction.ParticleAbstraction` builds its cell
+tables from mpe2's equations (interval arithmetic on the cells). Here the same tables
+come from a learned model, so that every shielding scheme (centralized, factored,
+dynamic, the k-step game, the explicit tables) runs on it unchanged:
+
+- **Velocity successors.** For each velocity cell box ``(jx, jy)`` and action ``a``, a
+  sound bound of the predicted next velocity over *every* velocity in the box: the
+  cell is cut into ``8 x 8`` sub-boxes and each is bounded by the mean-value form
+  (:func:`mean_value_boxes`: the value at the centre plus an interval enclosure of the
+  network's Jacobian times the half-width), intersected with plain interval bound
+  propagation (:meth:`~mbds_formal.models.world.WorldModel.predict_boxes`). Plain
+  propagation alone is far too loose (measured on a trained 32x64x32 model: the next
+  velocity of the cell ``(0, 0.25]^2`` under "right" bounded to ``[-1.58, 1.51]``, where
+  samples give ``[0.50, 0.69]``; with 8 x 8 sub-boxes and the mean-value form
+  ``[0.47, 0.71]``); that box is inflated by the calibrated
+  residual radius (:class:`~mbds_formal.models.conformal.Calibration`) and rounded out to
+  velocity cells.
+- **Position offsets** are kinematics, not dynamics: mpe2 moves a position by the
+  *current* velocity, ``x' = x + v dt``, so the next position is known exactly from the
+  state (the frame time ``dt`` is the env's), and the offsets are the given
+  abstraction's (:func:`~mbds_formal.envs.particles.position_offsets`). What is
+  unknown, and learned, is the next velocity: damping, mass, the action's force, the
+  contact forces. The model also predicts the displacement ``dx``; that output is
+  calibrated and checked with the others (it tells whether the model learned the
+  kinematics) but the abstraction does not need it. Taking it from the model instead
+  would cost one position cell either way for an agent at rest (the radius is never
+  exactly 0), which makes every start next to another agent unsavable.
+- **The velocity domain** is not taken from the physics (the learner does not know the
+  terminal speed): it is the smallest square of velocity cells ``[-nv, nv]^2`` that the
+  inflated successors never leave (grown from ``nv = 1`` until it is invariant). A
+  covered trajectory from rest therefore never leaves it.
+- **What is still given**: the agents' radius (the collision predicate is geometry, as
+  in the paper, where agents know their sizes), the frame time ``dt`` and the cell
+  resolutions.
+
+Soundness, stated. If a transition of an agent is *covered* (every component of the
+true ``[dx, dy, vx', vy']`` within the calibrated radius of the model's prediction),
+then the abstract state of its true successor is among the abstract successors
+(tested on mpe2 with Hypothesis). Coverage holds per transition with probability at
+least ``1 - δ`` under exchangeability (split conformal); over an episode the union
+bound gives the guarantee derived in ``docs/models.md``. Contact forces are not
+modelled: they are in the residual, hence in the radius.
+
+Not supported: the brake. The brake law stops an agent *exactly* (the given
+abstraction's zero velocity cell); an inflated learned box never reaches exact rest,
+so the brake fallback's tails would never end. The paper's third experiment is
+standard MPE without the brake, and so is this abstraction (``brake=False`` models
+only; a brake model is refused with a message that says so).
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from mbds_formal.envs.abstraction import State
+from mbds_formal.envs.particle_abstraction import CellModel, ParticleAbstraction, Range
+from mbds_formal.envs.particles import ParticlePhysics, position_offsets
+from mbds_formal.errors import ShieldError
+
+__all__ = ["LearnedCellModel", "LearnedAbstraction", "attach_model", "mean_value_boxes"]
+
+Boxes = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+"""``(v_lo (B, 2), v_hi (B, 2), a (B,)) -> (lo (B, 4), hi (B, 4))``: sound bounds on the
+predicted ``[dx, dy, vx', vy']`` over every velocity of each box."""
+
+_TABLES: dict[int, tuple[weakref.ref[Any], dict[tuple[float, ...], LearnedCellModel]]] = {}
+"""Cell tables per model (by identity, while it lives) and (resolutions, clearance, radius,
+dt): every env a run builds on one model shares them (they cost seconds to bound)."""
+
+
+def _tables_of(model: Any) -> dict[tuple[float, ...], LearnedCellModel]:
+    for k in [k for k, (ref, _) in _TABLES.items() if ref() is None]:
+        del _TABLES[k]
+    hit = _TABLES.get(id(model))
+    if hit is None or hit[0]() is not model:
+        hit = _TABLES[id(model)] = (weakref.ref(model), {})
+    return hit[1]
+
+
+_MAX_VCELLS = 64
+"""The velocity domain search gives up beyond this many cells per sign (the given
+abstraction needs 9 at its default resolution)."""
+
+
+def mean_value_boxes(
+    world: Any, lo: np.ndarray, hi: np.ndarray, a: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on ``world.predict(v, a)`` over every ``v`` of each box ``[lo, hi]``
+    (``(B, 2)`` each; ``a``: ``(B,)``), tighter than plain interval propagation: the
+    mean-value form ``f(B) ⊆ f(c) + J(B) (B - c)`` with ``c`` the box's centre and
+    ``J(B)`` an interval enclosure of the network's Jacobian over the box (forward mode
+    through the layers; a ReLU whose pre-activation interval straddles 0 has slope
+    ``[0, 1]``), intersected with the plain bounds (``world.predict_boxes``). Both are
+    sound, so the intersection is.
+
+    Rounding: ``f(c)`` is enclosed by the plain bounds of the degenerate box ``[c, c]``
+    (which pad for float error); the enclosure's width is added once more for the
+    rounding of ``predict`` at other points of the box, and every interval sum of the
+    Jacobian is padded by ``1e-12`` of its magnitude (float64 products and sums of
+    ~100 terms err by far less). The residual radius the bounds are inflated by is
+    orders of magnitude larger than any of these margins.
+    """
+    enc, dyn, dec = world.encoder, world.dynamics, world.decoder
+    lo = np.asarray(lo, float)
+    hi = np.asarray(hi, float)
+    a = np.asarray(a, int)
+    c = (lo + hi) / 2.0
+    rho = (hi - lo) / 2.0
+    clo, chi = world.predict_boxes(c, c, a)
+    zlo, zhi = enc.encode_box(lo, hi)
+    hlo, hhi = dyn._input(zlo, a), dyn._input(zhi, a)
+    B, n_in = hlo.shape
+    J = np.zeros((B, n_in, 2))
+    J[:, 0, 0] = 1.0 / enc.std[0]
+    J[:, 1, 1] = 1.0 / enc.std[1]
+    Jlo, Jhi = J.copy(), J.copy()
+    last = len(dyn.layers) - 1
+    for i, (w, b) in enumerate(dyn.layers):
+        wp, wn = np.maximum(w, 0.0), np.minimum(w, 0.0)
+        plo = hlo @ wp.T + hhi @ wn.T + b
+        phi = hhi @ wp.T + hlo @ wn.T + b
+        mag = np.maximum(np.abs(hlo), np.abs(hhi)) @ np.abs(w).T + np.abs(b)
+        err = 1e-12 * mag + 1e-300
+        plo, phi = plo - err, phi + err
+        nJlo = np.stack([Jlo[:, :, k] @ wp.T + Jhi[:, :, k] @ wn.T for k in (0, 1)], axis=2)
+        nJhi = np.stack([Jhi[:, :, k] @ wp.T + Jlo[:, :, k] @ wn.T for k in (0, 1)], axis=2)
+        jabs = np.maximum(np.abs(Jlo), np.abs(Jhi))
+        jm = np.stack([jabs[:, :, k] @ np.abs(w).T for k in (0, 1)], axis=2)
+        Jlo, Jhi = nJlo - 1e-12 * jm, nJhi + 1e-12 * jm
+        if i < last:
+            act = (plo > 0)[:, :, None]
+            dead = (phi <= 0)[:, :, None]
+            Jlo = np.where(act, Jlo, np.where(dead, 0.0, np.minimum(Jlo, 0.0)))
+            Jhi = np.where(act, Jhi, np.where(dead, 0.0, np.maximum(Jhi, 0.0)))
+            hlo, hhi = np.maximum(plo, 0.0), np.maximum(phi, 0.0)
+    m = np.maximum(np.abs(Jlo), np.abs(Jhi)) * dec.std[None, :, None]
+    r = np.einsum("boj,bj->bo", m, rho) * (1 + 1e-9)
+    slack = chi - clo
+    olo, ohi = clo - r - slack, chi + r + slack
+    ilo, ihi = world.predict_boxes(lo, hi, a)
+    return np.maximum(olo, ilo), np.minimum(ohi, ihi)
+
+
+class LearnedCellModel(CellModel):
+    """:class:`CellModel` tables from a calibrated world model (module docstring).
+
+    Args:
+        boxes: the model's batched interval bounds (:data:`Boxes`).
+        radius: the calibrated residual bound per output ``[dx, dy, vx', vy']``.
+        n_actions: the model's actions (5: mpe2's standard actions; 6 is refused).
+        physics: the env's constants; only ``radius`` (the agents' size) and ``dt`` (the
+            frame time of the position update) are used.
+        position_resolution, velocity_resolution, clearance: as the given abstraction.
+        splits: each velocity cell is bounded as ``splits x splits`` sub-boxes (the
+            hull of their bounds; finer is tighter and slower).
+
+    Raises:
+        ShieldError: a brake model, a radius that is not 4 finite numbers >= 0, bad
+            resolutions, or successors that leave every velocity square up to
+            :data:`_MAX_VCELLS` cells (the model extrapolates without bound).
+    """
+
+    def __init__(
+        self,
+        boxes: Boxes,
+        radius: np.ndarray,
+        *,
+        n_actions: int,
+        physics: ParticlePhysics,
+        position_resolution: float,
+        velocity_resolution: float,
+        clearance: float,
+        splits: int = 8,
+    ) -> None:
+        if isinstance(splits, bool) or not isinstance(splits, int) or splits < 1:
+            raise ShieldError(f"splits must be an integer >= 1, not {splits!r}")
+        self.splits = splits
+        if n_actions != 5:
+            raise ShieldError(
+                f"the learned abstraction models mpe2 without the brake (5 actions), not a "
+                f"model of {n_actions} actions: the brake stops an agent exactly, which an "
+                "inflated learned box never does; collect and train with --no-brake"
+            )
+        r = np.asarray(radius, dtype=np.float64)
+        if r.shape != (4,) or not np.all(np.isfinite(r)) or np.any(r < 0):
+            raise ShieldError(f"a calibration radius is 4 finite numbers >= 0, not {radius!r}")
+        self._geometry(
+            physics,
+            position_resolution=position_resolution,
+            velocity_resolution=velocity_resolution,
+            clearance=clearance,
+            brake=False,
+        )
+        self.delta = 0.0  # contact forces are in the calibrated residual
+        self.radius = r
+        self._build(boxes)
+
+    def _bounds(self, boxes: Boxes, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The inflated output bounds of each ``(jx, jy, a)`` of ``keys``: the hull over
+        the cell's ``splits x splits`` sub-boxes (one sub-box for an exactly-zero axis)."""
+        s = self.splits
+        frac = np.arange(s + 1, dtype=np.float64) / s
+        lo = np.empty((len(keys), s, s, 2))
+        hi = np.empty((len(keys), s, s, 2))
+        for axis in (0, 1):
+            j = keys[:, axis].astype(np.float64)
+            base = np.where(j > 0, j - 1, j) * self.hv  # the cell's lower end (0 for j = 0)
+            width = np.where(j == 0, 0.0, self.hv)
+            edges = base[:, None] + width[:, None] * frac[None, :]  # (K, s + 1)
+            left, right = edges[:, :-1], edges[:, 1:]
+            if axis == 0:
+                lo[..., 0], hi[..., 0] = left[:, :, None], right[:, :, None]
+            else:
+                lo[..., 1], hi[..., 1] = left[:, None, :], right[:, None, :]
+        acts = np.broadcast_to(keys[:, 2][:, None, None], (len(keys), s, s))
+        flat = len(keys) * s * s
+        plo, phi = np.empty((flat, 4)), np.empty((flat, 4))
+        lo2, hi2, a2 = lo.reshape(flat, 2), hi.reshape(flat, 2), acts.reshape(flat)
+        step = 1 << 14
+        for i in range(0, flat, step):
+            blo, bhi = boxes(lo2[i : i + step], hi2[i : i + step], a2[i : i + step])
+            blo, bhi = np.asarray(blo, dtype=np.float64), np.asarray(bhi, dtype=np.float64)
+            if blo.shape != (len(a2[i : i + step]), 4) or bhi.shape != blo.shape:
+                raise ShieldError(
+                    f"the model's interval bounds have shapes {blo.shape} and {bhi.shape}, "
+                    f"not ({len(a2[i : i + step])}, 4)"
+                )
+            plo[i : i + step], phi[i : i + step] = blo, bhi
+        if not (np.all(np.isfinite(plo)) and np.all(np.isfinite(phi))):
+            raise ShieldError("the model's interval bounds are not finite (a broken model)")
+        plo = plo.reshape(len(keys), s * s, 4).min(axis=1)
+        phi = phi.reshape(len(keys), s * s, 4).max(axis=1)
+        return plo - self.radius, phi + self.radius
+
+    def _cells(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Velocity cells (unclipped) of the closed intervals ``[lo, hi]``."""
+
+        def cell(v: np.ndarray) -> np.ndarray:
+            j = np.ceil(np.abs(v) / self.hv).astype(np.int64)
+            return np.where(v > 0, j, np.where(v < 0, -j, 0))
+
+        return cell(lo), cell(hi)
+
+    def _build(self, boxes: Boxes) -> None:
+        done: dict[tuple[int, int, int], tuple[Range, Range]] = {}
+        n = 1
+        while True:
+            js = range(-n, n + 1)
+            todo = [
+                (jx, jy, a)
+                for jx in js
+                for jy in js
+                for a in self.actions
+                if (jx, jy, a) not in done
+            ]
+            if todo:
+                keys = np.array(todo, dtype=np.int64)
+                lo, hi = self._bounds(boxes, keys)
+                clo, chi = self._cells(lo[:, 2:], hi[:, 2:])
+                for i, k in enumerate(todo):
+                    done[k] = (
+                        (int(clo[i, 0]), int(chi[i, 0])),
+                        (int(clo[i, 1]), int(chi[i, 1])),
+                    )
+            reach = max(
+                max(abs(x0), abs(x1), abs(y0), abs(y1))
+                for (jx, jy, _a), ((x0, x1), (y0, y1)) in done.items()
+                if abs(jx) <= n and abs(jy) <= n
+            )
+            if reach <= n:
+                break
+            if reach > _MAX_VCELLS:
+                raise ShieldError(
+                    f"the learned model's calibrated velocity successors leave every square "
+                    f"of up to {_MAX_VCELLS} velocity cells (|v| <= {_MAX_VCELLS * self.hv:.3g}): "
+                    "the model extrapolates without bound; train on more data or use a "
+                    "coarser velocity resolution"
+                )
+            n = reach
+        self.nv = n
+        self.vsucc = {k: v for k, v in done.items() if abs(k[0]) <= n and abs(k[1]) <= n}
+        dt = float(self.physics.dt)
+        self.offsets = {
+            j: position_offsets(dt, self.hp, self.velocity_interval(j)) for j in range(-n, n + 1)
+        }
+
+
+class LearnedAbstraction(ParticleAbstraction):
+    """:class:`ParticleAbstraction` on a learned model's cell tables (module docstring):
+    usable by every scheme in its place (it is one).
+
+    Args:
+        model: a calibrated model (:class:`mbds_formal.models.files.LearnedModel`): its
+            ``model.predict_boxes``, ``calibration.radius`` and ``model.n_actions`` are
+            used, and its recorded resolutions unless given here.
+        physics: the env's constants (for the agents' radius).
+        n_agents, clearance, extent: as :class:`ParticleAbstraction`.
+        position_resolution, velocity_resolution: the cells (default: the model's).
+
+    Velocities outside the learned domain (only after an uncovered transition) are
+    mapped to the nearest velocity cell by :meth:`abstract` and counted in
+    :attr:`escapes`, so that a run reports them instead of stopping.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        physics: ParticlePhysics,
+        n_agents: int,
+        *,
+        position_resolution: float | None = None,
+        velocity_resolution: float | None = None,
+        clearance: float = 0.01,
+        extent: float = 8.0,
+    ) -> None:
+        res = _resolution(model)
+        hp = float(
+            res.get("position_resolution", 0.05)
+            if position_resolution is None
+            else position_resolution
+        )
+        hv = float(
+            res.get("velocity_resolution", 0.25)
+            if velocity_resolution is None
+            else velocity_resolution
+        )
+        key = (hp, hv, float(clearance), float(physics.radius), float(physics.dt))
+        per_model = _tables_of(model)
+        cells = per_model.get(key)
+        if cells is None:
+            from mbds_formal.models.world import WorldModel
+
+            world = model.model
+            # the MLP: the mean-value form; any other model: its own sound bounds
+            bounds: Boxes = (
+                (lambda lo, hi, a: mean_value_boxes(world, lo, hi, a))
+                if isinstance(world, WorldModel)
+                else world.predict_boxes
+            )
+            cells = per_model[key] = LearnedCellModel(
+                bounds,
+                model.calibration.radius,
+                n_actions=int(world.n_actions),
+                physics=physics,
+                position_resolution=hp,
+                velocity_resolution=hv,
+                clearance=clearance,
+            )
+        super().__init__(
+            physics,
+            n_agents,
+            position_resolution=hp,
+            velocity_resolution=hv,
+            clearance=clearance,
+            extent=extent,
+            brake=False,
+            model=cells,
+        )
+        self.learned = model
+        self.escapes = 0
+        """How many agent velocities :meth:`abstract` had to map into the domain."""
+
+    def abstract(self, concrete: object) -> State:
+        try:
+            pair: tuple[Any, ...] = tuple(concrete)  # type: ignore[arg-type]
+            pos, vel = (np.asarray(c, dtype=np.float64) for c in pair)
+        except (TypeError, ValueError):
+            raise ShieldError("a concrete particle state is (positions, velocities)") from None
+        top = self.model.nv * self.model.hv
+        if vel.ndim == 2 and np.any(np.abs(vel) > top):
+            self.escapes += int(np.count_nonzero(np.any(np.abs(vel) > top, axis=-1)))
+            vel = np.clip(vel, -top, top)
+        return super().abstract((pos, vel))
+
+
+def _resolution(model: Any) -> Mapping[str, float]:
+    meta = getattr(model, "meta", None) or {}
+    res = meta.get("resolution", {}) if isinstance(meta, Mapping) else {}
+    return res if isinstance(res, Mapping) else {}
+
+
+def attach_model(env: Any, model: Any) -> LearnedAbstraction:
+    """Put a learned abstraction in place of ``env.abstraction`` (after checking that the
+    model was trained on this env: :func:`mbds_formal.models.files.check_compatible`), so
+    that every scheme and loop that reads ``env.abstraction`` shields with the model.
+    The env's own physics still moves the world and counts the collisions.
+
+    Raises:
+        ModelError: the model does not fit the env (what differs, and what to do).
+        ShieldError: the model gives no usable abstraction (:class:`LearnedCellModel`).
+    """
+    from mbds_formal.models.files import check_compatible
+
+    task = str(env.metadata.get("name", "")).removesuffix("_v0")
+    check_compatible(model, task=task, brake=bool(env.brake), physics=env.physics)
+    base = env.abstraction
+    ab = LearnedAbstraction(
+        model,
+        env.physics,
+        base.n_agents,
+        clearance=base.model.clearance,
+        extent=base.extent,
+    )
+    env.abstraction = ab
+    return ab
