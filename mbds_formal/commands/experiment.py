@@ -1,5 +1,6 @@
-"""``mbds experiment gridworld|mpe``: shielded learning on the gridworld maps (CQ-learning)
-or on the particle worlds (DDPG and MADDPG, the paper's Table 1).
+"""``mbds experiment gridworld|mpe|mbds``: shielded learning on the gridworld maps
+(CQ-learning), on the particle worlds (DDPG and MADDPG, the paper's Table 1), or with
+learned world models (the paper's model-based experiment).
 
 ``gridworld``:
 
@@ -18,6 +19,15 @@ once per run, from the run's seed (the paper's random target assignment);
 The paper's experiment (4 maps, 4 methods, 5 seeds, 300 episodes) takes about 45
 minutes with ``--jobs 2``; the centralized shield (``cq+cs``) dominates it. The
 ETA appears once each method has finished a run.
+
+``mbds``: the paper's third experiment (:mod:`mbds_formal.marl.mbds_experiment`):
+standard MPE without the brake; a world model per task is collected (``--transitions``
+random-action transitions at ``--model-agents`` agents), trained and calibrated at
+``--delta`` into ``OUTPUT/models/`` (or given with ``--model TASK=FILE``), and the
+``+mbds`` methods shield over its learned abstraction, beside ``+safe`` and the
+given-abstraction ``+ds``; reports the testing safety rate and reward (default agents
+4,6,8, methods maddpg+mbds,ddpg+mbds,maddpg+safe,ddpg+safe,maddpg+ds), the claims and
+``safety.png``. The run options are ``mpe``'s.
 
 ``mpe``: every (task, N, method, seed) of ``--task``, ``--agents`` (a list: 4,8,12),
 ``--methods`` and ``--seeds`` is trained for ``--episodes`` episodes and tested in
@@ -51,7 +61,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "experiment", help="run the shielded-learning experiment", description=__doc__
     )
-    p.add_argument("task", choices=("gridworld", "mpe"), help="the experiment (gridworld or mpe)")
+    p.add_argument(
+        "task",
+        choices=("gridworld", "mpe", "mbds"),
+        help="the experiment (gridworld, mpe: Table 1, mbds: model-based shielding)",
+    )
     p.add_argument(
         "--map",
         default="ISR",
@@ -123,6 +137,31 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--update-every", type=positive_int, default=None, help="mpe: override steps per update"
     )
     p.add_argument(
+        "--transitions",
+        type=positive_int,
+        default=300_000,
+        help="mbds: random-action transitions each task's world model is trained on",
+    )
+    p.add_argument(
+        "--model",
+        action="append",
+        default=[],
+        metavar="TASK=FILE",
+        help="mbds: use this world model for TASK (mbds model train) instead of making one",
+    )
+    p.add_argument(
+        "--model-agents",
+        type=positive_int,
+        default=4,
+        help="mbds: agents in the rollouts a world model is collected from (default 4)",
+    )
+    p.add_argument(
+        "--delta",
+        type=float,
+        default=0.01,
+        help="mbds: the world models' calibration level (coverage 1 - delta per transition)",
+    )
+    p.add_argument(
         "--executor",
         choices=EXECUTORS,
         default="local",
@@ -157,7 +196,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.task == "mpe":
+    if args.task in ("mpe", "mbds"):
         return _run_mpe(args)
     return _run_gridworld(args)
 
@@ -268,16 +307,31 @@ def _finish(report: SweepReport, files: list[Path]) -> int:
 
 
 def _run_mpe(args: argparse.Namespace) -> int:
+    mbds = args.task == "mbds"
     _defaults(
         args,
-        agents="4,8,12",
-        methods="maddpg+ds,maddpg+safe,ddpg+ds,ddpg+safe,maddpg+cbf",
+        agents="4,6,8" if mbds else "4,8,12",
+        methods="maddpg+mbds,ddpg+mbds,maddpg+safe,ddpg+safe,maddpg+ds"
+        if mbds
+        else "maddpg+ds,maddpg+safe,ddpg+ds,ddpg+safe,maddpg+cbf",
         seeds=3,
         episodes=100,
         k=2,
         penalty=1.0,
-        output="results/mpe",
+        output="results/mbds" if mbds else "results/mpe",
     )
+    if not mbds:
+        for flag, given in (
+            ("--model", bool(args.model)),
+            ("--transitions", args.transitions != 300_000),
+            ("--model-agents", args.model_agents != 4),
+            ("--delta", args.delta != 0.01),
+        ):
+            if given:
+                raise ExperimentError(f"{flag} is for mbds experiment mbds (the world models)")
+    elif not 0.0 < args.delta < 1.0:
+        raise ExperimentError(f"--delta {args.delta}: the calibration level must be in (0, 1)")
+    from mbds_formal.marl.mbds_experiment import MBDS_METHODS
     from mbds_formal.marl.mpe_experiment import (
         MPE_METHODS,
         MPE_TASKS,
@@ -290,14 +344,15 @@ def _run_mpe(args: argparse.Namespace) -> int:
     )
 
     tasks = parse_list(args.mpe_task, "tasks", MPE_TASKS)
-    methods = parse_list(args.methods, "methods", MPE_METHODS)
+    methods = parse_list(args.methods, "methods", MBDS_METHODS if mbds else MPE_METHODS[:7])
     agents = parse_agents(str(args.agents))
     try:
         import torch  # noqa: F401
     except ImportError:
         raise ExperimentError(
-            "mbds experiment mpe needs torch: pip install 'mbds-formal[learn]'"
+            f"mbds experiment {args.task} needs torch: pip install 'mbds-formal[learn]'"
         ) from None
+    given_models = _given_models(args.model, tasks) if mbds else {}
     lcfg = learner_config(
         args.budget,
         batch_size=args.batch_size,
@@ -316,6 +371,10 @@ def _run_mpe(args: argparse.Namespace) -> int:
     out = Path(args.output)
     ex = _executor(args)
     check_folder(out)
+    models: dict[str, tuple[str, str]] = {}
+    made: list[dict[str, object]] = []
+    if mbds and any(m.endswith("+mbds") for m in methods):
+        models, made = _world_models(args, tasks, given_models, out)
     configs = [
         MpeRunConfig(
             task=task,
@@ -327,9 +386,11 @@ def _run_mpe(args: argparse.Namespace) -> int:
             max_cycles=args.max_cycles,
             k=args.k,
             penalty=float(args.penalty),
-            brake=not args.no_brake,
+            brake=not (args.no_brake or mbds),
             budget=args.budget,
             learner=lcfg,
+            model=models[task][0] if method.endswith("+mbds") else "",
+            model_sha256=models[task][1] if method.endswith("+mbds") else "",
         )
         for task in tasks
         for n in agents
@@ -343,6 +404,11 @@ def _run_mpe(args: argparse.Namespace) -> int:
         "jobs": args.jobs,
         "executor": ex.describe(),
     }
+    if mbds:
+        meta["experiment"] = "mbds"
+        meta["models"] = made or [
+            {"task": t, "file": f, "weights_sha256": h} for t, (f, h) in models.items()
+        ]
     if hasattr(os, "getloadavg"):
         meta["load_start"] = os.getloadavg()[0]
     t0 = time.perf_counter()
@@ -355,14 +421,86 @@ def _run_mpe(args: argparse.Namespace) -> int:
         meta["resumed"] = f"{report.resumed} of {len(configs)} runs from their records"
     if report.failures:
         meta["failed"] = report.failed_json(record_codec())
+    if mbds:
+        from dataclasses import asdict
+
+        from mbds_formal.fileio import atomic_write
+        from mbds_formal.marl.mbds_experiment import claims, mbds_summary, safety_figure
+
+        files = write_mpe_results(
+            results,
+            out,
+            figures=not args.no_figures,
+            meta=meta,
+            summary=mbds_summary,
+            claims_json=[asdict(c) for c in claims(results)],
+        )
+        if not args.no_figures and results:
+            atomic_write(safety_figure(results), out / "safety.png")
+            files.append(out / "safety.png")
+        sys.stdout.write(mbds_summary(results))
+        return _finish(report, files)
     files = write_mpe_results(results, out, figures=not args.no_figures, meta=meta)
     sys.stdout.write(mpe_summary(results))
     return _finish(report, files)
 
 
+def _given_models(items: list[str], tasks: list[str]) -> dict[str, str]:
+    """``--model TASK=FILE`` items as ``{task: file}``."""
+    out: dict[str, str] = {}
+    for item in items:
+        task, eq, file = item.partition("=")
+        if not eq or not file or task not in tasks:
+            raise ExperimentError(
+                f"--model {item!r}: write TASK=FILE with TASK one of --task ({', '.join(tasks)})"
+            )
+        if task in out:
+            raise ExperimentError(f"--model: two models for {task}")
+        out[task] = file
+    return out
+
+
+def _world_models(
+    args: argparse.Namespace, tasks: list[str], given: dict[str, str], out: Path
+) -> tuple[dict[str, tuple[str, str]], list[dict[str, object]]]:
+    """Each task's world model (file, weights SHA-256): the given one (checked against the
+    task), the one a resumed sweep made before, or a new one (collected and trained into
+    ``OUTPUT/models/``); and what was made."""
+    from mbds_formal.envs.particles import ParticlePhysics
+    from mbds_formal.marl.deep_loop import make_env
+    from mbds_formal.marl.mbds_experiment import make_model
+    from mbds_formal.models.files import check_compatible, load_model, weights_sha256
+
+    models: dict[str, tuple[str, str]] = {}
+    made: list[dict[str, object]] = []
+    for task in tasks:
+        file = given.get(task)
+        path = out / "models" / f"{task}.pt"
+        if file is None and args.resume and path.is_file():
+            file = str(path)
+        if file is None:
+            info = make_model(
+                task,
+                out / "models",
+                agents=args.model_agents,
+                transitions=args.transitions,
+                seed=0,
+                delta=args.delta,
+                progress=not args.quiet,
+                log=lambda line: print(f"mbds: {line}", file=sys.stderr),
+            )
+            made.append(info)
+            file = str(info["file"])
+        env = make_env(task, 2, brake=False)
+        physics: ParticlePhysics = env.physics
+        check_compatible(load_model(file), task=task, brake=False, physics=physics)
+        models[task] = (file, weights_sha256(file))
+    return models, made
+
+
 def _argv(args: argparse.Namespace) -> list[str]:
     """The command line the namespace stands for (for ``results.json``'s ``meta``)."""
-    out = ["experiment", "mpe", "--task", args.mpe_task, "--agents", str(args.agents)]
+    out = ["experiment", args.task, "--task", args.mpe_task, "--agents", str(args.agents)]
     out += ["--methods", args.methods, "--seeds", str(args.seeds), "--episodes", str(args.episodes)]
     out += ["--test-runs", str(args.test_runs), "--max-cycles", str(args.max_cycles)]
     out += ["--k", str(args.k), "--penalty", f"{args.penalty:g}", "--budget", args.budget]
@@ -381,6 +519,11 @@ def _argv(args: argparse.Namespace) -> list[str]:
             out += ["--address", args.address]
         if args.cpus_per_run is not None:
             out += ["--cpus-per-run", f"{args.cpus_per_run:g}"]
+    if args.task == "mbds":
+        out += ["--transitions", str(args.transitions), "--model-agents", str(args.model_agents)]
+        out += ["--delta", f"{args.delta:g}"]
+        for m in args.model:
+            out += ["--model", m]
     if args.resume:
         out.append("--resume")
     out += ["-o", str(args.output)]

@@ -10,7 +10,10 @@ document.
 An MPE results folder (``mbds experiment mpe``, schema ``mbds-mpe/1``) prints its
 table beside the paper's, the claims' verdicts and the shield overhead instead;
 ``--doc FILE.md`` writes the results document (``docs/results/mpe.md``) from it, and
-its learning-curve figures to the folder ``FILE`` without ``.md`` beside it.
+its learning-curve figures to the folder ``FILE`` without ``.md`` beside it. The
+model-based experiment's folder (``mbds experiment mbds``, the same schema, marked in
+its ``meta``) prints its safety-rate table and claims; ``--doc`` writes
+``docs/results/mbds.md`` and its safety-rate figure.
 
 A folder with run records (``DIR/runs/``, one per finished run: ``mbds experiment``
 writes them as the runs finish) is read from those records, so a sweep that was
@@ -119,6 +122,10 @@ def _mpe(args: argparse.Namespace, folder: Path, from_records: bool) -> int:
             meta = {}
     else:
         results, meta = read_mpe_results(folder)
+    from mbds_formal.marl.mbds_experiment import is_mbds_meta
+
+    if is_mbds_meta(meta):
+        return _mbds(args, results, meta)
     if args.doc:
         doc = Path(args.doc)
         figs = doc.with_suffix("")
@@ -128,5 +135,22 @@ def _mpe(args: argparse.Namespace, folder: Path, from_records: bool) -> int:
         text = mpe_doc(results, meta, source=str(args.dir), figures=figs.name)
         atomic_write(text, doc)
     text = mpe_summary(results)
+    write_output(text if text.endswith("\n") else text + "\n", args.output)
+    return 0
+
+
+def _mbds(args: argparse.Namespace, results: list, meta: dict) -> int:
+    """The model-based experiment's folder (``mbds experiment mbds``): its table and
+    claims; ``--doc`` writes ``docs/results/mbds.md`` and its safety-rate figure."""
+    from mbds_formal.fileio import atomic_write
+    from mbds_formal.marl.mbds_experiment import mbds_doc, mbds_summary, safety_figure
+
+    if args.doc:
+        doc = Path(args.doc)
+        figs = doc.with_suffix("")
+        figs.mkdir(parents=True, exist_ok=True)
+        atomic_write(safety_figure(results), figs / "safety.png")
+        atomic_write(mbds_doc(results, meta, f"{figs.name}/safety.png"), doc)
+    text = mbds_summary(results)
     write_output(text if text.endswith("\n") else text + "\n", args.output)
     return 0

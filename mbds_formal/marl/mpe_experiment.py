@@ -98,9 +98,21 @@ __all__ = [
 
 MPE_SCHEMA = "mbds-mpe/1"
 MPE_TASKS = ("spread", "adversary")
-MPE_METHODS = ("maddpg+ds", "maddpg+safe", "ddpg+ds", "ddpg+safe", "maddpg+cbf", "maddpg", "ddpg")
-"""The methods the command accepts: the paper's five and the two unshielded controls
-(the names of :data:`mbds_formal.marl.deep_loop.DEEP_METHODS`)."""
+MPE_METHODS = (
+    "maddpg+ds",
+    "maddpg+safe",
+    "ddpg+ds",
+    "ddpg+safe",
+    "maddpg+cbf",
+    "maddpg",
+    "ddpg",
+    "maddpg+mbds",
+    "ddpg+mbds",
+)
+"""The methods a run may have: the paper's five, the two unshielded controls, and the
+model-based ``+mbds`` of the third experiment (:mod:`mbds_formal.marl.mbds_experiment`;
+a run of those names its world model), all names of
+:data:`mbds_formal.marl.deep_loop.DEEP_METHODS`."""
 TABLE_METHODS = ("maddpg+ds", "maddpg+safe", "ddpg+ds", "ddpg+safe", "maddpg+cbf")
 
 BUDGETS: dict[str, dict[str, Any]] = {
@@ -225,6 +237,10 @@ class MpeRunConfig:
         brake: the env's brake action (the paper's setting).
         budget: the :data:`BUDGETS` preset the learner config started from.
         learner: every field of the learner's config (:func:`learner_config`).
+        model: ``+mbds``: the world model file the shield's abstraction is learned from
+            (``""`` for the other methods).
+        model_sha256: the SHA-256 of that model's weights (its sidecar's), so that a run
+            id changes with the model and a run refuses a model file that changed.
     """
 
     task: str = "spread"
@@ -239,6 +255,8 @@ class MpeRunConfig:
     brake: bool = True
     budget: str = "short"
     learner: Mapping[str, Any] = field(default_factory=dict)
+    model: str = ""
+    model_sha256: str = ""
 
     @property
     def key(self) -> tuple[str, int, str, int]:
@@ -263,6 +281,9 @@ class MpeEpisode:
     steps: int
     updates: int
     seconds: float
+    collision_steps: int = -1
+    """Steps after which some pair touched (``-1``: not recorded, in files written before
+    this field existed)."""
 
 
 @dataclass
@@ -301,7 +322,7 @@ class MpeRunResult:
 
 
 def _shielded(method: str) -> bool:
-    return method.endswith("+ds") or method.endswith("+cbf")
+    return method.endswith(("+ds", "+cbf", "+mbds"))
 
 
 def _episode(phase: str, s: Any) -> MpeEpisode:
@@ -319,6 +340,7 @@ def _episode(phase: str, s: Any) -> MpeEpisode:
         int(s.steps),
         int(s.updates),
         float(s.seconds),
+        int(s.collision_steps),
     )
 
 
@@ -357,7 +379,20 @@ def run_mpe_one(
         k: tuple(v) if isinstance(v, list) else v for k, v in cfg.learner.items()
     }
     lcfg = cls(**values)
-    common = dict(max_cycles=cfg.max_cycles, k=cfg.k, penalty=cfg.penalty, brake=cfg.brake)
+    common: dict[str, Any] = dict(
+        max_cycles=cfg.max_cycles, k=cfg.k, penalty=cfg.penalty, brake=cfg.brake
+    )
+    if cfg.model:
+        from mbds_formal.models.files import load_model, weights_sha256
+
+        model = load_model(cfg.model)
+        have = weights_sha256(cfg.model)
+        if cfg.model_sha256 and have != cfg.model_sha256:
+            raise ExperimentError(
+                f"{cfg.model} changed since the sweep was planned (weights SHA-256 {have[:12]}, "
+                f"not {cfg.model_sha256[:12]}): start a new sweep"
+            )
+        common["model"] = model
     t0 = time.perf_counter()
     learner = make_learner(cfg.method, cfg.task, cfg.agents, cfg.seed, config=lcfg, brake=cfg.brake)
     tick = (lambda phase: lambda s: progress(index, phase, s.episode)) if progress else None
@@ -369,7 +404,7 @@ def run_mpe_one(
         cfg.episodes,
         learner=learner,
         progress=tick("train") if tick else None,
-        **common,  # type: ignore[arg-type]
+        **common,
     )
     t1 = time.perf_counter()
     tests = evaluate(
@@ -380,7 +415,7 @@ def run_mpe_one(
         cfg.seed,
         cfg.test_runs,
         progress=tick("test") if tick else None,
-        **common,  # type: ignore[arg-type]
+        **common,
     )
     t2 = time.perf_counter()
     return MpeRunResult(
@@ -1011,6 +1046,7 @@ def _run_json(r: MpeRunResult) -> dict[str, Any]:
             "runs": len(r.test),
             "reward": [e.reward for e in r.test],
             "collisions": [e.collisions for e in r.test],
+            "collision_steps": [e.collision_steps for e in r.test],
             "interventions": [e.interventions for e in r.test],
             "seconds": r.test_seconds,
         },
@@ -1036,10 +1072,14 @@ def write_mpe_results(
     *,
     figures: bool = False,
     meta: Mapping[str, Any] | None = None,
+    summary: Callable[[Sequence[MpeRunResult]], str] | None = None,
+    claims_json: list[dict[str, Any]] | None = None,
 ) -> list[Path]:
     """Write ``results.json``, ``episodes.csv``, ``summary.md`` and, with ``figures``, one
     ``{task}-N{agents}.png`` per task and N. ``meta`` (the command line, the machine) goes
-    into ``results.json`` as it is. Returns the files written."""
+    into ``results.json`` as it is. ``summary`` and ``claims_json`` replace Table 1's
+    summary and claims (the model-based experiment has its own). Returns the files
+    written."""
     out.mkdir(parents=True, exist_ok=True)
     written = []
     buf = io.StringIO()
@@ -1067,13 +1107,15 @@ def write_mpe_results(
         "meta": dict(meta or {}),
         "runs": [_run_json(r) for r in results],
         "table": [_jsonable(row) for row in sorted(table_rows(results), key=_row_order)],
-        "claims": [_jsonable(asdict(c)) for c in claims(results)],
+        "claims": claims_json
+        if claims_json is not None
+        else [_jsonable(asdict(c)) for c in claims(results)],
     }
     p = out / "results.json"
     atomic_write(json.dumps(doc, indent=1) + "\n", p)
     written.append(p)
     p = out / "summary.md"
-    atomic_write(mpe_summary(results), p)
+    atomic_write((summary or mpe_summary)(results), p)
     written.append(p)
     if figures:
         for task, n in sorted({(r.config.task, r.config.agents) for r in results}):
@@ -1144,18 +1186,19 @@ def read_mpe_results(folder: Path) -> tuple[list[MpeRunResult], dict[str, Any]]:
     except OSError as e:
         raise FormatError(f"cannot read the episodes: {e.strerror or e}", file=str(cpath)) from None
     reader = csv.reader(io.StringIO(text))
-    if next(reader, None) != _CSV_HEAD:
+    head = next(reader, None)
+    if head not in (_CSV_HEAD, _CSV_HEAD[:-1]):  # the second: before collision_steps
         raise FormatError("not an MPE experiment's episodes.csv header", file=str(cpath), line=1)
     kinds = {f.name: f.type for f in fields(MpeEpisode)}
     for line, row in enumerate(reader, start=2):
-        if len(row) != len(_CSV_HEAD):
+        if len(row) != len(head):
             raise FormatError(
-                f"expected {len(_CSV_HEAD)} columns, found {len(row)}", file=str(cpath), line=line
+                f"expected {len(head)} columns, found {len(row)}", file=str(cpath), line=line
             )
         try:
             key = (row[0], int(row[1]), row[2], int(row[3]))
             vals: dict[str, Any] = {}
-            for name, text_v in zip(_CSV_HEAD[4:], row[4:], strict=True):
+            for name, text_v in zip(head[4:], row[4:], strict=True):
                 kind = kinds[name]
                 vals[name] = (
                     text_v if kind == "str" else int(text_v) if kind == "int" else float(text_v)

@@ -54,6 +54,7 @@ from mbds_formal.models.world import (
 __all__ = [
     "LearnedModel",
     "load_model",
+    "weights_sha256",
     "check_compatible",
     "sidecar_path",
     "import_torch",
@@ -236,6 +237,17 @@ def _field(obj: Any, key: str, kind: type | tuple[type, ...], file: str, where: 
     if not isinstance(v, kind):
         raise ModelError(f"{where}.{key} has the wrong type", file=file)
     return v
+
+
+def weights_sha256(path: str | Path) -> str:
+    """The SHA-256 of a model's weights, as its sidecar records it (:func:`load_model`
+    checks the weights against it).
+
+    Raises:
+        ModelError: a missing or malformed sidecar (naming it).
+    """
+    meta = _read_sidecar(sidecar_path(Path(path)))
+    return str(_field(meta["weights"], "sha256", str, str(sidecar_path(Path(path))), "weights"))
 
 
 def load_model(path: str | Path) -> LearnedModel:

@@ -1,0 +1,526 @@
+"""The paper's third experiment: model-based dynamic shielding (MBDS) on standard MPE.
+
+In the paper's Section 6 (third experiment) the agents know nothing of the dynamics:
+they collect 3·10^5 random-action transitions, train an MLP world model and shield
+over its predictions, on mpe2's simple spread and simple adversary *without* the
+brake. It reports the testing-phase safety rate and the cumulative reward of
+MADDPG+MBDS, DDPG+MBDS, MADDPG+Safe and DDPG+Safe at N = 4, 6 and 8.
+
+What runs here (``mbds experiment mbds``):
+
+1. **One world model per task**, made once per sweep (``DIR/models/<task>.pt``, or
+   given with ``--model TASK=FILE``): :func:`mbds_formal.models.collect.collect` with
+   random actions at ``--model-agents`` agents (default 4), then
+   :func:`mbds_formal.models.train.train`, calibrated at ``--delta`` on contact-free
+   transitions (``min_gap`` = the abstraction's clearance, 0.01: the shield keeps the
+   agents that far apart, and that is where the model's bound is used). The model is
+   per agent and translation invariant, so one model serves every N.
+2. **The runs** are :class:`~mbds_formal.marl.mpe_experiment.MpeRunConfig` with
+   ``brake=False`` (the MPE experiment's runner, records and executor): ``+mbds``
+   methods shield over :class:`~mbds_formal.models.abstraction.LearnedAbstraction`
+   (their config names the model file and its weights' SHA-256); ``+safe`` are the
+   reward-shaping baselines; ``+ds`` (beyond the paper) shields over the *given*
+   abstraction of the same standard MPE, so that DS and MBDS side by side show what
+   the model costs. Without the brake there is no brake fallback: both shields play the
+   plain k-step game, which can reach a state with no safe joint action; the proposal
+   then runs (counted as a shield failure).
+3. **Safety rate**: the fraction of testing steps after which no pair of agents
+   touched (the env's physics: :meth:`~mbds_formal.envs.particles.ParticleEnv.collisions`).
+   The paper's formula, as printed, counts the steps *with* a collision; its figure
+   (rates of 90% and more) shows that it means the complement, which is what we compute.
+
+Claims (:func:`claims`), each with Welch's test computed here:
+
+- A: MBDS's safety rate stays above 90% at every N (one-sample t-test of the per-seed
+  rates against 0.9, one-sided);
+- B: from the smallest to the largest N, MBDS's safety rate drops by at most 5 points
+  (one-sided Welch: a drop larger than 5 points is significant → the claim fails;
+  otherwise it is "not contradicted", which is weaker than shown);
+- C: +Safe's safety rate drops from the smallest to the largest N (one-sided Welch);
+- D: MBDS earns at least +Safe's reward (two-sided Welch: "does not hold" where +Safe
+  is significantly higher, "holds (higher)" where MBDS is, "not contradicted" otherwise);
+- E (beyond the paper): what the model costs: MBDS against DS, on safety and reward.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mbds_formal.errors import ExperimentError
+from mbds_formal.marl.mpe_experiment import MpeRunResult
+from mbds_formal.marl.results import ALPHA, welch
+
+__all__ = [
+    "Claim",
+    "MBDS_METHODS",
+    "PAPER_METHODS",
+    "claims",
+    "is_mbds_meta",
+    "make_model",
+    "mbds_doc",
+    "mbds_summary",
+    "safety_figure",
+    "safety_rate",
+    "table_rows",
+]
+
+MBDS_METHODS = ("maddpg+mbds", "ddpg+mbds", "maddpg+safe", "ddpg+safe", "maddpg+ds", "ddpg+ds")
+"""The methods ``mbds experiment mbds`` accepts: the paper's four and the given-abstraction
+dynamic shields beside them."""
+PAPER_METHODS = ("maddpg+mbds", "ddpg+mbds", "maddpg+safe", "ddpg+safe")
+MIN_GAP = 0.01
+"""The calibration's contact-free threshold: the abstraction's default clearance."""
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One check of a claim in one setting.
+
+    Attributes:
+        letter: the claim (A-E, module docstring).
+        what: the claim in words, with its setting.
+        verdict: ``holds``, ``does not hold``, ``within noise``, or why no test applies.
+        p: the test's p-value (one-sided where the claim is), or ``None``.
+        detail: the numbers compared.
+    """
+
+    letter: str
+    what: str
+    verdict: str
+    p: float | None
+    detail: str
+
+
+def is_mbds_meta(meta: Mapping[str, Any]) -> bool:
+    """Whether a results folder's ``meta`` is this experiment's."""
+    return meta.get("experiment") == "mbds"
+
+
+# ---------------------------------------------------------------- the models
+def make_model(
+    task: str,
+    folder: Path,
+    *,
+    agents: int,
+    transitions: int,
+    seed: int,
+    delta: float,
+    progress: bool,
+    log: Callable[[str], None] = lambda _s: None,
+) -> dict[str, Any]:
+    """Collect random-action transitions of ``task`` without the brake, train and
+    calibrate a world model on them, and write ``folder/<task>.npz`` and
+    ``folder/<task>.pt`` (with its sidecar). Returns what was done, with timings.
+
+    Raises:
+        ModelError: torch missing, too few transitions for ``delta``.
+    """
+    import time
+
+    from mbds_formal.models.collect import collect
+    from mbds_formal.models.train import train
+    from mbds_formal.models.world import ModelConfig
+
+    folder.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    data = collect(task, agents, transitions, brake=False, seed=seed, progress=progress)
+    data.save(folder / f"{task}.npz")
+    t1 = time.perf_counter()
+    lm, tlog = train(data, ModelConfig(seed=seed), delta=delta, min_gap=MIN_GAP, progress=progress)
+    path = lm.save(folder / f"{task}.pt")
+    t2 = time.perf_counter()
+    radius = [float(r) for r in lm.calibration.radius]
+    out: dict[str, Any] = {
+        "task": task,
+        "file": str(path),
+        "transitions": len(data),
+        "agents": agents,
+        "seed": seed,
+        "delta": delta,
+        "min_gap": MIN_GAP,
+        "radius": radius,
+        "collect_seconds": t1 - t0,
+        "train_seconds": t2 - t1,
+        "best_epoch": int(tlog.best_epoch),
+    }
+    log(
+        f"{task}: model {path} from {len(data)} transitions (collect {t1 - t0:.0f} s, "
+        f"train {t2 - t1:.0f} s); radius {', '.join(f'{r:.4f}' for r in radius)}"
+    )
+    return out
+
+
+# ---------------------------------------------------------------- tables
+def safety_rate(r: MpeRunResult) -> float:
+    """The fraction of a run's testing steps after which no pair touched.
+
+    Raises:
+        ExperimentError: episodes that did not record their collision steps (files
+            written before the field existed).
+    """
+    if any(e.collision_steps < 0 for e in r.test):
+        raise ExperimentError(
+            f"{r.config.task} N={r.config.agents} {r.config.method} seed {r.config.seed}: "
+            "the testing runs did not record their collision steps (results written by an "
+            "older version): run the sweep again"
+        )
+    steps = sum(e.steps for e in r.test)
+    return 1.0 - sum(e.collision_steps for e in r.test) / steps if steps else math.nan
+
+
+def _groups(results: Sequence[MpeRunResult]) -> dict[tuple[str, int, str], list[MpeRunResult]]:
+    g: dict[tuple[str, int, str], list[MpeRunResult]] = {}
+    for r in results:
+        g.setdefault((r.config.task, r.config.agents, r.config.method), []).append(r)
+    return g
+
+
+def _ms(xs: Sequence[float]) -> tuple[float, float]:
+    a = np.asarray([x for x in xs if not math.isnan(x)], dtype=float)
+    if a.size == 0:
+        return math.nan, math.nan
+    return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
+
+
+def _order(method: str) -> int:
+    return MBDS_METHODS.index(method) if method in MBDS_METHODS else 99
+
+
+def table_rows(results: Sequence[MpeRunResult]) -> list[dict[str, Any]]:
+    """One row per (task, N, method): safety rate and testing reward (mean, std over the
+    seeds' per-run values), testing steps, shield failures and interventions per
+    testing step, training collisions."""
+    rows = []
+    for (task, n, method), rs in sorted(
+        _groups(results).items(), key=lambda kv: (kv[0][0], kv[0][1], _order(kv[0][2]))
+    ):
+        steps = sum(e.steps for r in rs for e in r.test)
+        rows.append(
+            {
+                "task": task,
+                "agents": n,
+                "method": method,
+                "seeds": len(rs),
+                "safety": _ms([safety_rate(r) for r in rs]),
+                "reward": _ms([r.test_reward for r in rs]),
+                "test_steps": steps,
+                "failures_per_step": sum(e.shield_failures for r in rs for e in r.test)
+                / max(1, steps),
+                "interventions_per_step": sum(e.interventions for r in rs for e in r.test)
+                / max(1, steps),
+                "train_collisions": _ms([float(r.train_collisions) for r in rs]),
+            }
+        )
+    return rows
+
+
+def _pct(ms: tuple[float, float]) -> str:
+    m, s = ms
+    return "–" if math.isnan(m) else f"{100 * m:.1f} ± {100 * s:.1f}%"
+
+
+def _num(ms: tuple[float, float]) -> str:
+    m, s = ms
+    return "–" if math.isnan(m) else f"{m:.1f} ± {s:.1f}"
+
+
+def rows_table(results: Sequence[MpeRunResult]) -> str:
+    """The table as Markdown."""
+    out = [
+        "| task | N | method | seeds | safety rate | test reward | shield failures / step "
+        "| interventions / step | training collisions |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table_rows(results):
+        out.append(
+            f"| {r['task']} | {r['agents']} | {r['method']} | {r['seeds']} | {_pct(r['safety'])} "
+            f"| {_num(r['reward'])} | {r['failures_per_step']:.4f} "
+            f"| {r['interventions_per_step']:.3f} | {_num(r['train_collisions'])} |"
+        )
+    return "\n".join(out) + "\n"
+
+
+# ---------------------------------------------------------------- claims
+def _rates(results: Sequence[MpeRunResult], task: str, n: int, method: str) -> list[float]:
+    return [safety_rate(r) for r in _groups(results).get((task, n, method), [])]
+
+
+def _rewards(results: Sequence[MpeRunResult], task: str, n: int, method: str) -> list[float]:
+    return [r.test_reward for r in _groups(results).get((task, n, method), [])]
+
+
+def _one_sided(p: float | None, t: float | None, want_positive: bool) -> float | None:
+    """The one-sided p-value from a two-sided test's ``p`` and ``t``."""
+    if p is None or t is None:
+        return None
+    return p / 2 if (t > 0) == want_positive else 1 - p / 2
+
+
+def claims(results: Sequence[MpeRunResult]) -> list[Claim]:
+    """The paper's claims A-D and the model's cost E (module docstring), per task (and N
+    where it applies), with their p-values; a claim without the runs it needs is left
+    out."""
+    from scipy.stats import ttest_1samp
+
+    g = _groups(results)
+    tasks = sorted({k[0] for k in g})
+    out: list[Claim] = []
+    p: float | None
+    for task in tasks:
+        ns = sorted({k[1] for k in g if k[0] == task})
+        methods = sorted({k[2] for k in g if k[0] == task}, key=_order)
+        mbds = [m for m in methods if m.endswith("+mbds")]
+        for m in mbds:
+            for n in ns:
+                xs = _rates(results, task, n, m)
+                if len(xs) < 2:
+                    continue
+                arr = np.asarray(xs)
+                if np.allclose(arr, arr[0], rtol=0, atol=1e-12):
+                    holds = bool(arr[0] > 0.9)
+                    verdict = "holds (no variance)" if holds else "does not hold (no variance)"
+                    out.append(
+                        Claim(
+                            "A",
+                            f"{task} N={n}: {m} safety rate > 90%",
+                            verdict,
+                            None,
+                            f"{100 * arr[0]:.2f}% in every run",
+                        )
+                    )
+                    continue
+                res = ttest_1samp(arr, 0.9, alternative="greater")
+                p = float(res.pvalue)
+                verdict = (
+                    "holds"
+                    if p < ALPHA
+                    else ("within noise" if arr.mean() > 0.9 else "does not hold")
+                )
+                out.append(
+                    Claim(
+                        "A",
+                        f"{task} N={n}: {m} safety rate > 90%",
+                        verdict,
+                        p,
+                        f"{100 * arr.mean():.2f}% (one-sample t, one-sided)",
+                    )
+                )
+        if len(ns) >= 2:
+            lo, hi = ns[0], ns[-1]
+            for m in mbds:
+                a, b = _rates(results, task, lo, m), _rates(results, task, hi, m)
+                if len(a) < 2 or len(b) < 2:
+                    continue
+                # H1: the drop exceeds 5 points, i.e. mean(a) - 0.05 > mean(b)
+                p2, t, note = welch([x - 0.05 for x in a], b)
+                p = _one_sided(p2, t, True)
+                drop = float(np.mean(a) - np.mean(b))
+                if p is None:
+                    verdict = "holds (no variance)" if drop <= 0.05 else "does not hold"
+                else:
+                    verdict = "does not hold" if p < ALPHA else "not contradicted (within noise)"
+                out.append(
+                    Claim(
+                        "B",
+                        f"{task}: {m} safety rate drops by at most 5 points from N={lo} to N={hi}",
+                        verdict,
+                        p,
+                        f"drop {100 * drop:.2f} points" + (f"; {note}" if note else ""),
+                    )
+                )
+            for m in [m for m in methods if m.endswith("+safe")]:
+                a, b = _rates(results, task, lo, m), _rates(results, task, hi, m)
+                if len(a) < 2 or len(b) < 2:
+                    continue
+                p2, t, note = welch(a, b)
+                p = _one_sided(p2, t, True)
+                drop = float(np.mean(a) - np.mean(b))
+                verdict = (
+                    "holds" if p is not None and p < ALPHA else ("within noise" if p else note)
+                )
+                out.append(
+                    Claim(
+                        "C",
+                        f"{task}: {m} safety rate drops from N={lo} to N={hi}",
+                        verdict,
+                        p,
+                        f"drop {100 * drop:.2f} points",
+                    )
+                )
+        for n in ns:
+            for m in mbds:
+                base = m.split("+")[0]
+                for other, letter, what in (
+                    (f"{base}+safe", "D", "reward at least +Safe's"),
+                    (f"{base}+ds", "E", "what the model costs: reward against DS"),
+                ):
+                    a, b = _rewards(results, task, n, m), _rewards(results, task, n, other)
+                    if len(a) < 2 or len(b) < 2:
+                        continue
+                    p, t, note = welch(a, b)
+                    diff = float(np.mean(a) - np.mean(b))
+                    if p is None:
+                        verdict = note
+                    elif p < ALPHA:
+                        verdict = f"{m} higher" if diff > 0 else f"{other} higher"
+                    else:
+                        verdict = "within noise"
+                    if letter == "D" and p is not None:
+                        if p >= ALPHA:
+                            verdict = "not contradicted (within noise)"
+                        else:
+                            verdict = "holds (higher)" if diff > 0 else "does not hold"
+                    out.append(
+                        Claim(
+                            letter,
+                            f"{task} N={n}: {m} {what} ({other})",
+                            verdict,
+                            p,
+                            f"{np.mean(a):.1f} vs {np.mean(b):.1f}",
+                        )
+                    )
+                other = f"{base}+ds"
+                a, b = _rates(results, task, n, m), _rates(results, task, n, other)
+                if len(a) >= 2 and len(b) >= 2:
+                    p, t, note = welch(a, b)
+                    diff = float(np.mean(a) - np.mean(b))
+                    if p is None:
+                        verdict = note
+                    else:
+                        verdict = (
+                            "within noise"
+                            if p >= ALPHA
+                            else (f"{m} safer" if diff > 0 else f"{other} safer")
+                        )
+                    out.append(
+                        Claim(
+                            "E",
+                            f"{task} N={n}: what the model costs: safety rate of {m} against "
+                            f"{other}",
+                            verdict,
+                            p,
+                            f"{100 * np.mean(a):.2f}% vs {100 * np.mean(b):.2f}%",
+                        )
+                    )
+    return out
+
+
+def _pfmt(p: float | None) -> str:
+    return "–" if p is None else (f"{p:.2g}" if p >= 1e-4 else "< 1e-4")
+
+
+def claims_table(cs: Sequence[Claim]) -> str:
+    out = ["| | claim | verdict | p | values |", "|---|---|---|---|---|"]
+    for c in cs:
+        out.append(f"| {c.letter} | {c.what} | {c.verdict} | {_pfmt(c.p)} | {c.detail} |")
+    return "\n".join(out) + "\n"
+
+
+def mbds_summary(results: Sequence[MpeRunResult]) -> str:
+    """What the command prints: the table and the claims."""
+    return rows_table(results) + "\n" + claims_table(claims(results))
+
+
+# ---------------------------------------------------------------- figures
+def safety_figure(results: Sequence[MpeRunResult]) -> bytes:
+    """The paper's safety-rate figure redrawn: per task, the safety rate against N for each
+    method (mean and std over the seeds), as PNG bytes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = table_rows(results)
+    tasks = sorted({r["task"] for r in rows})
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        for method in sorted({r["method"] for r in rows if r["task"] == task}, key=_order):
+            rs = [r for r in rows if r["task"] == task and r["method"] == method]
+            ns = [r["agents"] for r in rs]
+            m = [100 * r["safety"][0] for r in rs]
+            s = [100 * r["safety"][1] for r in rs]
+            ax.errorbar(ns, m, yerr=s, marker="o", capsize=3, label=method)
+        ax.set_title(f"simple {task} (no brake)")
+        ax.set_xlabel("agents N")
+        ax.set_ylabel("testing safety rate (%)")
+        ax.set_xticks(sorted({r["agents"] for r in rows}))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+# ---------------------------------------------------------------- the doc
+def mbds_doc(results: Sequence[MpeRunResult], meta: Mapping[str, Any], figure: str) -> str:
+    """``docs/results/mbds.md`` from a results folder (``figure``: the safety figure's
+    path relative to the doc)."""
+    cs = claims(results)
+    models = meta.get("models") or []
+    lines = [
+        "# Model-based dynamic shielding (the paper's third experiment)",
+        "",
+        "Generated by `mbds report DIR --doc docs/results/mbds.md` from the results of",
+        "",
+        f"    {meta.get('command', 'mbds experiment mbds ...')}",
+        "",
+        f"on {meta.get('machine', 'this machine')}, in "
+        f"{float(meta.get('wall_seconds', 0.0)) / 60:.0f} min with the "
+        f"{meta.get('executor', 'local')} executor. Standard MPE (no brake), the "
+        "testing phase of each trained policy (exploration off, the shield on where the "
+        "method has one). The safety rate is the fraction of testing steps after which no "
+        "pair of agents touched, counted by mpe2's physics, not by the shield.",
+        "",
+        "## The world models",
+        "",
+        "| task | transitions | collected at N | collect | train | calibrated radius "
+        "(dx, dy, vx', vy') at δ |",
+        "|---|---|---|---|---|---|",
+    ]
+    for m in models:
+        lines.append(
+            f"| {m.get('task')} | {m.get('transitions')} | {m.get('agents')} "
+            f"| {float(m.get('collect_seconds', 0)):.0f} s "
+            f"| {float(m.get('train_seconds', 0)):.0f} s "
+            f"| {', '.join(f'{r:.4f}' for r in m.get('radius', []))} at δ = {m.get('delta')} |"
+        )
+    if not models:
+        lines.append("| (given with --model) | | | | | |")
+    lines += [
+        "",
+        "Each model is calibrated (split conformal) on contact-free transitions (gap ≥ "
+        f"{MIN_GAP}); `mbds model check` measures its coverage on fresh rollouts "
+        "(`docs/models.md`).",
+        "",
+        "## Safety rate and reward",
+        "",
+        f"![safety rate]({figure})",
+        "",
+        rows_table(results),
+        "## The paper's claims, and what the model costs",
+        "",
+        "A claim holds only where the test computed here gives p < 0.05; otherwise the "
+        'verdict says "within noise" or that it does not hold.',
+        "",
+        claims_table(cs),
+        "## What this experiment cannot show",
+        "",
+        "- The budget is short (see the command above); the paper trains far longer, so "
+        "rewards are not comparable in absolute terms, only between methods here.",
+        "- A safety rate above 99% with few seeds has a wide interval; a run's testing "
+        "steps are not independent (they share an episode and a policy).",
+        "- Without the brake the shields play the plain k-step game, which can reach a state "
+        "with no safe joint action (counted as shield failures above); the learned "
+        "abstraction's guarantee also holds only for covered transitions (`docs/models.md`).",
+        "",
+    ]
+    return "\n".join(lines)
