@@ -1,4 +1,4 @@
-"""``mbds bench ltl|gr1|shields|mpe|learn``: benchmarks run side by side with their peers.
+"""``mbds bench ltl|gr1|shields|mpe|learn|sweep``: benchmarks run side by side with their peers.
 
 ``ltl``: our LTL→safety-automaton translation against ltlf2dfa+MONA on the
 specs in ``specs/`` and generated families (needs the ``test`` extra and the
@@ -10,7 +10,8 @@ scaling of the three shielding schemes, about 9 minutes. ``mpe``: dynamic
 shielding, the CBF filter and no shield on the particle worlds, per N (about 4
 minutes with the defaults; ``--figure FILE`` also draws one adversarial rollout).
 ``learn``: MADDPG on simple spread (N = 3, standard task) against a uniform random
-policy, beside PettingZoo's reference curve (needs torch). Each prints a
+policy, beside PettingZoo's reference curve (needs torch). ``sweep``: one small
+gridworld sweep on the local executor and on Ray (the ray extra), alternating. Each prints a
 Markdown table, row by row for ``gr1`` and with a progress line on stderr for
 ``gr1`` and ``shields``; Ctrl-C prints the rows finished so far.
 ``--write FILE`` also replaces that benchmark's section in FILE (e.g.
@@ -124,6 +125,19 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     pn.add_argument("--test-runs", type=positive_int, default=100, help="testing episodes")
     pn.add_argument("--seed", type=nonnegative_int, default=0, help="seed")
     pn.add_argument("--write", metavar="FILE", help="replace the learning section of FILE")
+    pw = bsub.add_parser(
+        "sweep",
+        help="experiment sweeps: the local executor vs Ray, side by side",
+        description="One small gridworld sweep (ISR, 4 agents, cq/cq+fs/cq+ds, --seeds seeds) "
+        "on the local executor (--jobs processes) and on a local Ray with this machine's "
+        "cores, alternating --repeats times: wall time, the runs' own time, the overhead, and "
+        "whether both give the same results. Needs the ray extra. About 2 minutes.",
+    )
+    pw.add_argument("--seeds", type=positive_int, default=4, help="seeds per method")
+    pw.add_argument("--episodes", type=positive_int, default=100, help="episodes per run")
+    pw.add_argument("--jobs", type=positive_int, default=2, help="local: worker processes")
+    pw.add_argument("--repeats", type=positive_int, default=2, help="sweeps per executor")
+    pw.add_argument("--write", metavar="FILE", help="replace the sweeps section of FILE")
     pm.add_argument("--agents", default="4,8,12,24,48", metavar="N,N,...", help="comma-separated N")
     pm.add_argument(
         "--episodes", type=positive_int, default=40, help="episodes per row, random proposals"
@@ -361,9 +375,24 @@ def _learn(args: argparse.Namespace) -> int:
     return 0 if result.passed else 1
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from mbds_formal.bench import sweep as bs
+
+    rows = bs.bench_sweep(
+        seeds=args.seeds, episodes=args.episodes, jobs=args.jobs, repeats=args.repeats
+    )
+    table = bs.sweep_table(rows, seeds=args.seeds, episodes=args.episodes)
+    print(table)
+    if args.write:
+        replace_section(args.write, "Experiment sweeps: local vs Ray", table)
+    return 0 if all(r.same for r in rows) else 1
+
+
 def run(args: argparse.Namespace) -> int:
     if args.bench == "learn":
         return _learn(args)
+    if args.bench == "sweep":
+        return _sweep(args)
     if args.bench == "gr1":
         return _gr1(args)
     if args.bench == "mpe":
