@@ -279,3 +279,29 @@ def test_mbds_trains_in_the_deep_loop(trained) -> None:
     assert all(0 <= t.collision_steps <= t.steps for t in tests)
     with pytest.raises(ExperimentError, match="learned world model"):
         train("maddpg+mbds", "spread", 3, 0, 1, brake=False)
+
+
+def test_simulate_with_a_learned_model(trained, tmp_path, capsys) -> None:
+    """``mbds simulate --env spread --no-brake --model FILE``: the shield over the learned
+    abstraction in closed loop; the summary names the model; refusals are one line."""
+    from tests.cli.helpers import lines, run
+
+    path = trained[0].save(tmp_path / "spread.pt")
+    trace = tmp_path / "t.jsonl"
+    code, _out, err = run(
+        capsys, "simulate", "--env", "spread", "--agents", "3", "--no-brake",
+        "--model", path, "--seed", "1", "--trace", trace,
+    )  # fmt: skip
+    assert code in (0, 1), err
+    assert f"learned abstraction {path}" in err
+    recs = lines(trace)
+    assert recs[0]["t"] == 0 and len(recs) >= 2
+    for args, words in (
+        (["--env", "spread", "--model", path], "--no-brake"),
+        (["--env", "spread", "--no-brake", "--scheme", "cbf", "--model", path], "--scheme cbf"),
+        (["--env", "adversary", "--no-brake", "--model", path], "trained on spread"),
+        (["--env", "spread", "--no-brake", "--model", tmp_path / "none.pt"], "no such model"),
+    ):
+        code, _out, err = run(capsys, "simulate", *args, "--trace", tmp_path / "x.jsonl")
+        assert code == 2 and words in err and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / "x.jsonl").exists()
