@@ -133,7 +133,10 @@ def make_model(
     data = collect(task, agents, transitions, brake=False, seed=seed, progress=progress)
     data.save(folder / f"{task}.npz")
     t1 = time.perf_counter()
-    lm, tlog = train(data, ModelConfig(seed=seed), delta=delta, min_gap=MIN_GAP, progress=progress)
+    # one torch thread: the sweep's runs share the cores, and oversubscribed torch threads
+    # slow training tenfold (measured: 554 s instead of about 20 s beside another process)
+    cfg = ModelConfig(seed=seed, threads=1)
+    lm, tlog = train(data, cfg, delta=delta, min_gap=MIN_GAP, progress=progress)
     path = lm.save(folder / f"{task}.pt")
     t2 = time.perf_counter()
     radius = [float(r) for r in lm.calibration.radius]
