@@ -355,6 +355,9 @@ def make_env(task: str, agents: int, *, brake: bool, episode_steps: int = 25, **
     from mbds_formal.envs import adversary_v0, spread_v0
 
     make = spread_v0.parallel_env if task == "spread" else adversary_v0.parallel_env
+    # as the deep loop's envs: mpe2's spawn square rarely gives 8 or more agents a safe
+    # start in 100 draws (the env's default), so allow as many redraws as training does
+    kw.setdefault("max_resamples", 100_000)
     return make(N=agents, brake=brake, max_cycles=episode_steps, **kw)
 
 
