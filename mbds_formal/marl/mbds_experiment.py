@@ -31,15 +31,17 @@ What runs here (``mbds experiment mbds``):
 
 Claims (:func:`claims`), each with Welch's test computed here:
 
-- A: MBDS's safety rate stays above 90% at every N (one-sample t-test of the per-seed
-  rates against 0.9, one-sided);
+- A: MBDS's safety rate stays above 90% at every N (one-sample t-tests of the per-seed
+  rates against 0.9, one-sided each way: "holds" where significantly above, "does not
+  hold" where significantly below, "within noise" / "not supported" otherwise);
 - B: from the smallest to the largest N, MBDS's safety rate drops by at most 5 points
   (one-sided Welch: a drop larger than 5 points is significant → the claim fails;
   otherwise it is "not contradicted", which is weaker than shown);
 - C: +Safe's safety rate drops from the smallest to the largest N (one-sided Welch);
 - D: MBDS earns at least +Safe's reward (two-sided Welch: "does not hold" where +Safe
   is significantly higher, "holds (higher)" where MBDS is, "not contradicted" otherwise);
-- E (beyond the paper): what the model costs: MBDS against DS, on safety and reward.
+- E (beyond the paper): what the model costs: MBDS against DS, on safety and reward;
+- F: MBDS is safer than +Safe at each N (two-sided Welch), what the paper's figure shows.
 """
 
 from __future__ import annotations
@@ -299,13 +301,16 @@ def claims(results: Sequence[MpeRunResult]) -> list[Claim]:
                         )
                     )
                     continue
-                res = ttest_1samp(arr, 0.9, alternative="greater")
-                p = float(res.pvalue)
-                verdict = (
-                    "holds"
-                    if p < ALPHA
-                    else ("within noise" if arr.mean() > 0.9 else "does not hold")
-                )
+                p = float(ttest_1samp(arr, 0.9, alternative="greater").pvalue)
+                below = float(ttest_1samp(arr, 0.9, alternative="less").pvalue)
+                if p < ALPHA:
+                    verdict = "holds"
+                elif below < ALPHA:
+                    verdict = f"does not hold (significantly below 90%, p = {below:.2g})"
+                elif arr.mean() > 0.9:
+                    verdict = "within noise (above 90%, not significantly)"
+                else:
+                    verdict = "not supported (below 90%, within noise)"
                 out.append(
                     Claim(
                         "A",
@@ -389,6 +394,26 @@ def claims(results: Sequence[MpeRunResult]) -> list[Claim]:
                             f"{np.mean(a):.1f} vs {np.mean(b):.1f}",
                         )
                     )
+                other = f"{base}+safe"
+                a, b = _rates(results, task, n, m), _rates(results, task, n, other)
+                if len(a) >= 2 and len(b) >= 2:
+                    p, t, note = welch(a, b)
+                    diff = float(np.mean(a) - np.mean(b))
+                    if p is None:
+                        verdict = note
+                    elif p < ALPHA:
+                        verdict = "holds" if diff > 0 else "does not hold (+Safe safer)"
+                    else:
+                        verdict = "within noise"
+                    out.append(
+                        Claim(
+                            "F",
+                            f"{task} N={n}: {m} is safer than {other}",
+                            verdict,
+                            p,
+                            f"{100 * np.mean(a):.2f}% vs {100 * np.mean(b):.2f}%",
+                        )
+                    )
                 other = f"{base}+ds"
                 a, b = _rates(results, task, n, m), _rates(results, task, n, other)
                 if len(a) >= 2 and len(b) >= 2:
@@ -464,15 +489,71 @@ def safety_figure(results: Sequence[MpeRunResult]) -> bytes:
 
 
 # ---------------------------------------------------------------- the doc
-def mbds_doc(results: Sequence[MpeRunResult], meta: Mapping[str, Any], figure: str) -> str:
+def _reading(results: Sequence[MpeRunResult]) -> list[str]:
+    """What the table says about the shields' failures and the model's cost, computed
+    from it (no sentence here is fixed in advance)."""
+    rows = table_rows(results)
+    shielded = [r for r in rows if r["method"].endswith(("+mbds", "+ds"))]
+    if not shielded:
+        return []
+    worst = max(shielded, key=lambda r: r["failures_per_step"])
+    best = min(shielded, key=lambda r: r["failures_per_step"])
+    ns = sorted({r["agents"] for r in shielded})
+    per_n = {
+        n: float(np.mean([r["failures_per_step"] for r in shielded if r["agents"] == n]))
+        for n in ns
+    }
+    rising = all(per_n[a] < per_n[b] for a, b in zip(ns, ns[1:], strict=False))
+    cost = [c for c in claims(results) if c.letter == "E" and "safety rate" in c.what]
+    same = [c for c in cost if c.verdict == "within noise"]
+    out = [
+        "How to read the shields' rows. Without the brake the dynamic shields play the "
+        "plain k-step game (no terminal condition), which can steer into a state where "
+        "some group has no safe joint action; the proposal then runs, and that step is a "
+        "*shield failure*. Per testing step, failures range from "
+        f"{best['failures_per_step']:.3f} ({best['task']} N={best['agents']} {best['method']}) "
+        f"to {worst['failures_per_step']:.3f} ({worst['task']} N={worst['agents']} "
+        f"{worst['method']}); their mean over the shielded rows is "
+        + ", ".join(f"{per_n[n]:.3f} at N={n}" for n in ns)
+        + (" (rising with N)." if rising else "."),
+        "",
+    ]
+    if cost:
+        if len(same) == len(cost):
+            out += [
+                "What the model costs: the given abstraction's shield (`+ds`, no model "
+                "error) and the learned one's (`+mbds`) have safety rates within noise of "
+                f"each other in all {len(cost)} settings (claims E): this experiment "
+                "measures no cost of the model; it cannot exclude a small one "
+                f"({min(r['seeds'] for r in shielded)} seeds per setting).",
+                "",
+            ]
+        else:
+            diff = ", ".join(f"{c.what} ({c.verdict})" for c in cost if c not in same)
+            out += [f"What the model costs: the safety rates differ in {diff}.", ""]
+    out += [
+        "With the brake, the brake fallback removes the failures (`docs/particles.md`); "
+        "the learned abstraction cannot use it (a brake stops an agent exactly, which an "
+        "inflated learned box never does).",
+        "",
+    ]
+    return out
+
+
+def mbds_doc(
+    results: Sequence[MpeRunResult],
+    meta: Mapping[str, Any],
+    figure: str,
+    source: str = "DIR",
+) -> str:
     """``docs/results/mbds.md`` from a results folder (``figure``: the safety figure's
-    path relative to the doc)."""
+    path relative to the doc; ``source``: the folder, as the doc names it)."""
     cs = claims(results)
     models = meta.get("models") or []
     lines = [
         "# Model-based dynamic shielding (the paper's third experiment)",
         "",
-        "Generated by `mbds report DIR --doc docs/results/mbds.md` from the results of",
+        f"Generated by `mbds report {source} --doc docs/results/mbds.md` from the results of",
         "",
         f"    {meta.get('command', 'mbds experiment mbds ...')}",
         "",
@@ -509,6 +590,7 @@ def mbds_doc(results: Sequence[MpeRunResult], meta: Mapping[str, Any], figure: s
         f"![safety rate]({figure})",
         "",
         rows_table(results),
+        *_reading(results),
         "## The paper's claims, and what the model costs",
         "",
         "A claim holds only where the test computed here gives p < 0.05; otherwise the "

@@ -122,3 +122,17 @@ def test_model_flags_are_refused_on_the_table_1_experiment(tmp_path) -> None:
         "experiment", "mpe", "--model", "spread=m.pt", "-o", str(tmp_path / "o"), cwd=tmp_path
     )
     assert r.returncode == 2 and "mbds experiment mbds" in r.stderr
+
+
+def test_the_committed_results_doc_is_what_the_report_writes(tmp_path) -> None:
+    """docs/results/mbds.md is re-derived from docs/results/mbds/ (results.json and
+    episodes.csv) by ``mbds report``: every number and verdict in it comes from there."""
+    from tests.conftest import REPO
+
+    folder = REPO / "docs" / "results" / "mbds"
+    doc = tmp_path / "mbds.md"
+    r = _mbds("report", "docs/results/mbds", "--doc", str(doc), cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    want = (REPO / "docs" / "results" / "mbds.md").read_text()
+    assert doc.read_text() == want.replace("](mbds/", f"]({doc.with_suffix('').name}/")
+    assert (folder / "safety.png").is_file()
