@@ -4,8 +4,10 @@ Every (instance, tool) pair runs in its own subprocess, one at a time, under a
 timeout, so that the BDD managers do not share memory and a blow-up of one tool
 cannot stall the run. Measured: the verdict, seconds to compute the winning
 set (parsing excluded; omega's ``solve_streett_game`` + ``is_realizable``),
-seconds to build the symbolic strategy (our :func:`extract_strategy`; omega's
-``make_streett_transducer``), and CUDD's peak live node count.
+seconds to build the symbolic strategy (our :func:`extract_strategy`: per goal
+the rank sets and targets of the kept ``Y``/``X`` layers, the per-goal relation
+BDD built only on request; omega's ``make_streett_transducer``), and CUDD's
+peak live node count.
 
 The omega adapter reads the file with our reader into omega's own BDD manager
 (the variable names are the slugs names) and fills in a

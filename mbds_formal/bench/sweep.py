@@ -102,11 +102,15 @@ def bench_sweep(
     return rows
 
 
-def sweep_table(rows: list[SweepRow], *, seeds: int, episodes: int) -> str:
+def sweep_table(
+    rows: list[SweepRow], *, seeds: int, episodes: int, jobs: int = 2, repeats: int = 2
+) -> str:
     """The Markdown table, and the fixed cost of Ray over the local pool."""
     out = [
-        f"Sweep: ISR, 4 agents, cq / cq+fs / cq+ds, {seeds} seeds, {episodes} episodes "
-        f"({3 * seeds} runs), the executors alternating.",
+        f"Command: `mbds bench sweep --seeds {seeds} --episodes {episodes} --jobs {jobs} "
+        f"--repeats {repeats}`. Sweep: ISR, 4 agents, cq / cq+fs / cq+ds, {seeds} seeds, "
+        f"{episodes} episodes ({3 * seeds} runs), the executors alternating; Ray is a "
+        "local Ray with this machine's cores, started and shut down by each sweep.",
         "",
         "| executor | repeat | wall s | runs' own s | slots | ideal s (own / slots) | overhead s "
         "| same results as the first |",

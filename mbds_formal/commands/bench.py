@@ -381,7 +381,9 @@ def _sweep(args: argparse.Namespace) -> int:
     rows = bs.bench_sweep(
         seeds=args.seeds, episodes=args.episodes, jobs=args.jobs, repeats=args.repeats
     )
-    table = bs.sweep_table(rows, seeds=args.seeds, episodes=args.episodes)
+    table = bs.sweep_table(
+        rows, seeds=args.seeds, episodes=args.episodes, jobs=args.jobs, repeats=args.repeats
+    )
     print(table)
     if args.write:
         replace_section(args.write, "Experiment sweeps: local vs Ray", table)

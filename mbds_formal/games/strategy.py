@@ -1,20 +1,45 @@
 """Strategies of GR(1) games: a symbolic Mealy machine, explicit enumeration, export, checking.
 
-The symbolic strategy has the goal counter ``j`` as its memory and one relation
-``strategy_j(x, y, x', y')`` per goal (Bloem et al., JCSS 2012, Sect. 5; the
-construction slugs uses): for each state and next input, the moves of the
-first ``Y``/``X`` layer that offers one, in layer order, so that every move
-either reaches goal ``j``, descends a ``Y`` layer, or stays in an ``X`` fixpoint
-that falsifies an environment goal. The counter moves on when the transition
-satisfies goal ``j`` (and skips goals satisfied by the same transition, slugs'
-stuttering avoidance).
+The symbolic strategy has the goal counter ``j`` as its memory (Bloem et al.,
+JCSS 2012, Sect. 5). Every state of the winning region gets a *rank* per goal:
+the first ``(r, i)``, in layer order, whose ``X`` fixpoint ``X_{r,i}`` of the
+final iteration contains it. From a state of rank ``(r, i)`` the strategy
+allows every move to the target of that fixpoint,
+``(J^s_j & Z') | Y_r' | (!J^e_i & X_{r,i}')``: the move reaches goal ``j`` (and
+the play stays in ``Z``), descends to a lower ``Y`` layer, or stays in
+``X_{r,i}`` on a transition that falsifies assumption ``i``. Ranks never
+increase (lexicographically), so a play that misses goal ``j`` forever ends
+with a constant rank ``(r, i)`` and falsifies assumption ``i`` forever.
+``X_{r,i}`` is a fixpoint of its operator, so the system has such a move from
+each of its states for every input (``X_{r,i} <= cpre(target)``). The counter
+moves on when the transition satisfies goal ``j`` (and skips goals satisfied by
+the same transition, slugs' stuttering avoidance).
+
+Per goal the strategy keeps, for each rank ``k``, the rank set
+``rank_k = X_k & !(X_1 | ... | X_{k-1})`` (the lower ranks accumulated once, as
+the ranks are walked) and the target ``target_k``: two BDDs of the size of the
+fixpoint's layers, nothing of the fixpoint recomputed and nothing quantified.
+The moves of rank ``k`` are ``sys_trans & rank_k & target_k``, a conjunctively
+partitioned relation like the arena's own. Its product is taken per concrete
+state (:meth:`SymbolicStrategy.outputs`, a cube against each part), and the
+whole relation of a goal, one BDD, is built only on request
+(:meth:`SymbolicStrategy.relation`): keeping ``rank_k & target_k`` as one BDD per
+rank costs three to five times the peak nodes of the winning set on the jcss12
+family, and the disjunction over the ranks with ``sys_trans`` more than the
+winning set's time on synt15 and genbuf. Moore games need the moves
+quantified over the next inputs (the system commits before it sees them):
+there the target is ``\\A x'. env_trans -> sys_trans & target_k``, one
+quantification per rank.
+
+The explicit Mealy machine (:func:`enumerate_strategy`) is built only when an
+explicit strategy is written, and refuses to grow past ``max_nodes`` states.
 """
 
 from __future__ import annotations
 
 import json
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import networkx as nx
 
@@ -37,11 +62,25 @@ __all__ = [
 
 @dataclass
 class SymbolicStrategy:
-    """A Mealy machine with memory ``0 .. len(relations)-1`` (the goal being pursued)."""
+    """A Mealy machine with memory ``0 .. len(ranks)-1`` (the goal being pursued).
+
+    Attributes:
+        game: the arena.
+        winning: the winning region the strategy is winning from.
+        ranks: per goal, the rank sets in order: disjoint state sets whose union
+            is ``winning``.
+        targets: per goal and rank, where the moves from that rank may go.
+            Mealy: a set of transitions, over current and next bits (the moves
+            are those of ``sys_trans & rank & target``; the arena's relation is
+            not conjoined in); Moore: the outputs that answer every input, over
+            current bits and next outputs (``sys_trans`` is in it).
+    """
 
     game: GR1Game
     winning: StateBDD
-    relations: list[BDDNode]
+    ranks: list[list[StateBDD]]
+    targets: list[list[BDDNode]]
+    _relations: dict[int, BDDNode] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def initial(self) -> StateBDD:
@@ -49,11 +88,60 @@ class SymbolicStrategy:
         g = self.game
         return g.env_init & g.sys_init & self.winning & g.state_invariant
 
+    def rank(self, memory: int, state: Valuation) -> int | None:
+        """The rank of ``state`` for goal ``memory`` (``None`` outside the winning region)."""
+        for k, u in enumerate(self.ranks[memory]):
+            if self.game.holds(u, state):
+                return k
+        return None
+
+    def relation(self, memory: int) -> BDDNode:
+        """The strategy's relation for goal ``memory`` as one BDD (built on first request).
+
+        Mealy: ``sys_trans & ((rank_1 & target_1) | (rank_2 & target_2) | ...)``
+        over ``x, y, x', y'``; Moore: the same disjunction over ``x, y, y'``. The
+        ranks are disjoint, so it is one ``ite`` per rank, the last rank innermost.
+        """
+        u = self._relations.get(memory)
+        if u is None:
+            g = self.game
+            u = g.bdd.false
+            for rank, target in zip(
+                reversed(self.ranks[memory]), reversed(self.targets[memory]), strict=True
+            ):
+                u = g.bdd.apply("ite", rank, target, u)
+            if not g.moore:
+                u = g.sys_rel.monolithic & u
+            self._relations[memory] = u
+        return u
+
+    @property
+    def relations(self) -> list[BDDNode]:
+        """:meth:`relation` of every goal (each built on first request)."""
+        return [self.relation(j) for j in range(len(self.ranks))]
+
+    def _moves_at(self, memory: int, state: Valuation, inputs: Valuation) -> BDDNode:
+        g, ctx = self.game, self.game.ctx
+        k = self.rank(memory, state)
+        if k is None:
+            return g.bdd.false
+        u = self.targets[memory][k] & ctx.cube(state) & ctx.cube(inputs, primed=True)
+        if not g.moore:
+            for p in g.sys_rel.parts:
+                if u == g.bdd.false:
+                    break
+                u &= p
+        return u
+
     def outputs(self, memory: int, state: Valuation, inputs: Valuation) -> list[Valuation]:
         """Every next output valuation the strategy allows (from ``state`` on next ``inputs``)."""
-        g, ctx = self.game, self.game.ctx
-        u = self.relations[memory] & ctx.cube(state) & ctx.cube(inputs, primed=True)
-        return list(ctx.valuations(u, g.sys_vars, primed=True))
+        u = self._moves_at(memory, state, inputs)
+        return list(self.game.ctx.valuations(u, self.game.sys_vars, primed=True))
+
+    def output(self, memory: int, state: Valuation, inputs: Valuation) -> Valuation | None:
+        """The first of :meth:`outputs` (``None`` when there is none), without listing the rest."""
+        u = self._moves_at(memory, state, inputs)
+        return next(iter(self.game.ctx.valuations(u, self.game.sys_vars, primed=True)), None)
 
     def next_memory(self, memory: int, state: Valuation, nxt: Valuation) -> int:
         """The goal pursued after the transition ``state -> nxt``."""
@@ -75,36 +163,45 @@ class SymbolicStrategy:
 
 
 def extract_strategy(result: GR1Result) -> SymbolicStrategy:
-    """Build the symbolic Mealy strategy from a solved (realizable or not) game.
+    """Build the symbolic strategy from a solved (realizable or not) game.
+
+    Uses the ``Y``/``X`` layers :func:`~mbds_formal.games.gr1.solve_gr1` kept from
+    its final iteration; nothing of the fixpoint is recomputed. The strategy is
+    winning from every state of ``result.winning``.
 
     Raises:
         GameError: the result is not complete (early unrealizability detection).
     """
     if not result.complete:
-        raise GameError("the winning region is incomplete (solved with early_unrealizable)")
+        raise GameError(
+            "the winning region is incomplete (solved with early_unrealizable): "
+            "solve again without it to extract a strategy"
+        )
     g, ctx, bdd = result.game, result.game.ctx, result.game.bdd
-    z = result.winning
-    zp = ctx.prime(z)
-    rho_s = g.sys_rel.monolithic
-    rho_e = g.env_rel.monolithic
-    ybits = g.sys_rel.qvars
-    xbits = g.env_rel.qvars
-    rels: list[BDDNode] = []
+    zp = ctx.prime(result.winning)
+    not_assums = [~a for a in g.assumptions]
+    all_ranks: list[list[StateBDD]] = []
+    all_targets: list[list[BDDNode]] = []
     for j, goal in enumerate(g.goals):
         live = goal & zp
-        covered = bdd.false
-        strat = bdd.false
+        ranks: list[StateBDD] = []
+        targets: list[BDDNode] = []
+        seen = bdd.false
         for layer in result.layers[j]:
-            start = live | ctx.prime(layer.y)
+            start = live | ctx.prime(layer.y) if layer.y != bdd.false else live
             for i, x in enumerate(layer.xs):
-                paths = rho_s & (start | (~g.assumptions[i] & ctx.prime(x)))
-                if g.moore:  # the system commits to y' before seeing x'
-                    paths = bdd.forall(xbits, ~rho_e | paths)
-                new = bdd.exist(ybits, paths) & ~covered & z
-                strat |= new & paths
-                covered |= new
-        rels.append(strat)
-    return SymbolicStrategy(g, z, rels)
+                rank = x & ~seen
+                if rank == bdd.false:  # a fixpoint inside the lower ranks adds no state
+                    continue
+                seen |= x
+                target = start | (not_assums[i] & ctx.prime(x))
+                if g.moore:  # the system commits to y' before it sees x'
+                    target = ~g.env_rel.and_exists(~(g.sys_rel.monolithic & target))
+                ranks.append(rank)
+                targets.append(target)
+        all_ranks.append(ranks)
+        all_targets.append(targets)
+    return SymbolicStrategy(g, result.winning, all_ranks, all_targets)
 
 
 def _key(ctx, names: list[str], val: Valuation) -> tuple:
@@ -130,7 +227,10 @@ def enumerate_strategy(strategy: SymbolicStrategy, *, max_nodes: int = 100_000) 
         key = (_key(ctx, names, val), rank)
         if key not in ids:
             if len(ids) >= max_nodes:
-                raise GameError(f"the explicit strategy has more than {max_nodes} nodes")
+                raise GameError(
+                    f"the explicit strategy has more than {max_nodes} nodes; raise the "
+                    "limit (mbds solve --max-nodes N) or keep the symbolic strategy"
+                )
             ids[key] = len(ids)
             graph.add_node(ids[key], state=dict(val), rank=rank, initial=initial)
             todo.append(key)
@@ -143,12 +243,12 @@ def enumerate_strategy(strategy: SymbolicStrategy, *, max_nodes: int = 100_000) 
         n = ids[key]
         val, rank = graph.nodes[n]["state"], key[1]
         for xs in strategy.env_moves(val):
-            outs = strategy.outputs(rank, val, xs)
-            if not outs:
+            out = strategy.output(rank, val, xs)
+            if out is None:
                 raise GameError(f"strategy has no move from {val} on input {xs}")
-            nxt = {**xs, **outs[0]}
+            nxt = {**xs, **out}
             m = node(nxt, strategy.next_memory(rank, val, nxt))
-            graph.add_edge(n, m, inputs=xs, outputs=outs[0])
+            graph.add_edge(n, m, inputs=xs, outputs=out)
     return graph
 
 
