@@ -1408,10 +1408,12 @@ def mpe_doc(
         "The same command with more episodes and seeds, e.g. `mbds experiment mpe --task"
         " spread,adversary --agents 4,8,12 --methods"
         " maddpg+ds,maddpg+safe,ddpg+ds,ddpg+safe,maddpg+cbf --seeds 10 --episodes 60000"
-        " --budget original --jobs 32 -o results/mpe-full` (60,000 episodes is the original"
+        " --budget original --executor ray --address auto -o results/mpe-full` on a Ray"
+        ' cluster (README, "Scaling out"; 60,000 episodes is the original'
         " MADDPG code's `--num-episodes` default; its schedule makes no update before"
         " episode 1024), then `mbds report results/mpe-full --doc docs/results/mpe.md`."
-        " Each run is one process, so `--jobs` up to the number of runs helps."
+        " Each run is one Ray task, so CPUs up to the number of runs help (`--jobs N`"
+        " does the same on one machine)."
         f" {per_episode}\n",
     ]
     return "\n".join(parts)
