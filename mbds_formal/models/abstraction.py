@@ -53,7 +53,7 @@ only; a brake model is refused with a message that says so).
 
 from __future__ import annotations
 
-import weakref
+import hashlib
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -70,18 +70,33 @@ Boxes = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndar
 """``(v_lo (B, 2), v_hi (B, 2), a (B,)) -> (lo (B, 4), hi (B, 4))``: sound bounds on the
 predicted ``[dx, dy, vx', vy']`` over every velocity of each box."""
 
-_TABLES: dict[int, tuple[weakref.ref[Any], dict[tuple[float, ...], LearnedCellModel]]] = {}
-"""Cell tables per model (by identity, while it lives) and (resolutions, clearance, radius,
-dt): every env a run builds on one model shares them (they cost seconds to bound)."""
+_TABLES: dict[str, dict[tuple[float, ...], LearnedCellModel]] = {}
+"""Cell tables per model (by its content: weights, normalisation, radius) and
+(resolutions, clearance, radius, dt): every env a process builds on one model shares
+them, also when each run loads the model file again (the tables cost seconds)."""
+_TABLES_MAX = 8
 
 
 def _tables_of(model: Any) -> dict[tuple[float, ...], LearnedCellModel]:
-    for k in [k for k, (ref, _) in _TABLES.items() if ref() is None]:
-        del _TABLES[k]
-    hit = _TABLES.get(id(model))
-    if hit is None or hit[0]() is not model:
-        hit = _TABLES[id(model)] = (weakref.ref(model), {})
-    return hit[1]
+    h = hashlib.sha256()
+    world = getattr(model, "model", None)
+    parts = [np.asarray(model.calibration.radius, dtype=np.float64)]
+    for name in ("encoder", "decoder"):
+        part = getattr(world, name, None)
+        parts += [np.asarray(getattr(part, f, 0.0), dtype=np.float64) for f in ("mean", "std")]
+    dyn = getattr(world, "dynamics", None)
+    layers = getattr(dyn, "layers", None)
+    if layers is None:  # not the MLP: no content to hash, so nothing is shared
+        return {}
+    for w, b in layers:
+        parts += [np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64)]
+    for a in parts:
+        h.update(str(a.shape).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    key = h.hexdigest()
+    if key not in _TABLES and len(_TABLES) >= _TABLES_MAX:
+        _TABLES.pop(next(iter(_TABLES)))
+    return _TABLES.setdefault(key, {})
 
 
 _MAX_VCELLS = 64

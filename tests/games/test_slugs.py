@@ -35,9 +35,9 @@ def test_corpus_parses(path):
 
 @pytest.mark.parametrize(
     "name, backend",
-    [(n, "cudd") for n in SMALL]
-    + [("genbuf_2", "autoref")]
-    + [pytest.param(n, "autoref", marks=pytest.mark.slow) for n in SMALL],
+    # the pure-Python backend on the smallest instance only (the oracle suites run both
+    # backends on generated games; autoref on SMALL took 39 s of CI for the same verdicts)
+    [(n, "cudd") for n in SMALL] + [("genbuf_2", "autoref")],
 )
 def test_small_corpus_realizable(name, backend):
     if backend not in BACKENDS:
