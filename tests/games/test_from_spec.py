@@ -165,6 +165,27 @@ def test_emitted_slugsin_matches_omega_on_a_subset():
         assert copy_guard(res.winning, game.bdd, {b: b for b in sg.game.ctx.bits()}) == z & inv
 
 
+@pytest.mark.parametrize("path", LTL_EXAMPLES, ids=lambda p: p.name)
+def test_examples_match_omega(path):
+    """Every example, the unrealizable ones included: omega, solving the emitted
+    ``.slugsin`` in its own BDD manager, gives our verdict and winning region."""
+    ogr1 = pytest.importorskip("omega.games.gr1", reason="omega is in the bench extra")
+    from mbds_formal.bench.gr1 import omega_automaton
+
+    sg = load_spec_game(path, "cudd")
+    res = solve_gr1(sg.game, reorder="never")
+    aut, game = omega_automaton(write_slugsin(sg.game))
+    with redirect_stdout(io.StringIO()):
+        z, _, _ = ogr1.solve_streett_game(aut)
+        ok = ogr1.is_realizable(z, aut)
+    assert ok == res.realizable
+    assert res.realizable == (
+        path.parent.name != "unrealizable" and "unrealizable" not in path.name
+    )
+    inv = copy_guard(sg.game.state_invariant, game.bdd, {b: b for b in sg.game.ctx.bits()})
+    assert copy_guard(res.winning, game.bdd, {b: b for b in sg.game.ctx.bits()}) == z & inv
+
+
 # ------------------------------------------------------------------ closed loop
 
 
