@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from mbds_formal.errors import ExperimentError
-from mbds_formal.marl.mpe_experiment import MpeRunResult
+from mbds_formal.marl.mpe_experiment import MpeRunResult, _groups, _ms
 from mbds_formal.marl.results import ALPHA, welch
 
 __all__ = [
@@ -180,20 +180,6 @@ def safety_rate(r: MpeRunResult) -> float:
     return 1.0 - sum(e.collision_steps for e in r.test) / steps if steps else math.nan
 
 
-def _groups(results: Sequence[MpeRunResult]) -> dict[tuple[str, int, str], list[MpeRunResult]]:
-    g: dict[tuple[str, int, str], list[MpeRunResult]] = {}
-    for r in results:
-        g.setdefault((r.config.task, r.config.agents, r.config.method), []).append(r)
-    return g
-
-
-def _ms(xs: Sequence[float]) -> tuple[float, float]:
-    a = np.asarray([x for x in xs if not math.isnan(x)], dtype=float)
-    if a.size == 0:
-        return math.nan, math.nan
-    return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
-
-
 def _order(method: str) -> int:
     return MBDS_METHODS.index(method) if method in MBDS_METHODS else 99
 
@@ -259,6 +245,20 @@ def _rates(results: Sequence[MpeRunResult], task: str, n: int, method: str) -> l
 
 def _rewards(results: Sequence[MpeRunResult], task: str, n: int, method: str) -> list[float]:
     return [r.test_reward for r in _groups(results).get((task, n, method), [])]
+
+
+def _safety_claim(
+    letter: str, what: str, a: list[float], b: list[float], win: str, lose: str
+) -> Claim | None:
+    """Welch's two-sided test of two methods' safety rates: ``win`` or ``lose`` where it
+    is significant (by the sign of the difference), "within noise" otherwise; ``None``
+    with fewer than two seeds on a side."""
+    if len(a) < 2 or len(b) < 2:
+        return None
+    p, _t, note = welch(a, b)
+    diff = float(np.mean(a) - np.mean(b))
+    verdict = note if p is None else ("within noise" if p >= ALPHA else (win if diff > 0 else lose))
+    return Claim(letter, what, verdict, p, f"{100 * np.mean(a):.2f}% vs {100 * np.mean(b):.2f}%")
 
 
 def _one_sided(p: float | None, t: float | None, want_positive: bool) -> float | None:
@@ -394,49 +394,22 @@ def claims(results: Sequence[MpeRunResult]) -> list[Claim]:
                             f"{np.mean(a):.1f} vs {np.mean(b):.1f}",
                         )
                     )
-                other = f"{base}+safe"
-                a, b = _rates(results, task, n, m), _rates(results, task, n, other)
-                if len(a) >= 2 and len(b) >= 2:
-                    p, t, note = welch(a, b)
-                    diff = float(np.mean(a) - np.mean(b))
-                    if p is None:
-                        verdict = note
-                    elif p < ALPHA:
-                        verdict = "holds" if diff > 0 else "does not hold (+Safe safer)"
-                    else:
-                        verdict = "within noise"
-                    out.append(
-                        Claim(
-                            "F",
-                            f"{task} N={n}: {m} is safer than {other}",
-                            verdict,
-                            p,
-                            f"{100 * np.mean(a):.2f}% vs {100 * np.mean(b):.2f}%",
-                        )
+                for other, letter, what, win, lose in (
+                    (f"{base}+safe", "F", f"{m} is safer than {base}+safe", "holds",
+                     "does not hold (+Safe safer)"),
+                    (f"{base}+ds", "E", "what the model costs: safety rate of "
+                     f"{m} against {base}+ds", f"{m} safer", f"{base}+ds safer"),
+                ):  # fmt: skip
+                    c = _safety_claim(
+                        letter,
+                        f"{task} N={n}: {what}",
+                        _rates(results, task, n, m),
+                        _rates(results, task, n, other),
+                        win,
+                        lose,
                     )
-                other = f"{base}+ds"
-                a, b = _rates(results, task, n, m), _rates(results, task, n, other)
-                if len(a) >= 2 and len(b) >= 2:
-                    p, t, note = welch(a, b)
-                    diff = float(np.mean(a) - np.mean(b))
-                    if p is None:
-                        verdict = note
-                    else:
-                        verdict = (
-                            "within noise"
-                            if p >= ALPHA
-                            else (f"{m} safer" if diff > 0 else f"{other} safer")
-                        )
-                    out.append(
-                        Claim(
-                            "E",
-                            f"{task} N={n}: what the model costs: safety rate of {m} against "
-                            f"{other}",
-                            verdict,
-                            p,
-                            f"{100 * np.mean(a):.2f}% vs {100 * np.mean(b):.2f}%",
-                        )
-                    )
+                    if c is not None:
+                        out.append(c)
     return out
 
 
