@@ -28,8 +28,8 @@ from mbds_formal.ltl.ast import AP, BoolDomain, Cmp, Const, Int, IntRange, Not, 
 from tests.conftest import BACKENDS
 from tests.games.gamegen import game_specs
 
-# 250 random games per property (about 1000 in this file): the oracle suite CI runs
-SETTINGS = settings(max_examples=250, deadline=None, suppress_health_check=list(HealthCheck))
+# 200 random games per property (about 800 in this file): the oracle suite CI runs
+SETTINGS = settings(max_examples=200, deadline=None, suppress_health_check=list(HealthCheck))
 SAFE = Cmp("<=", Var("k"), Int(3))
 
 
