@@ -33,9 +33,10 @@ from typing import Any
 
 import numpy as np
 
+from mbds_formal.envs.particles import growing_spawn
 from mbds_formal.errors import ExperimentError
 
-__all__ = ["MPE_SCHEMES", "SpreadOut", "make_env", "make_scheme", "run_mpe_bench", "main"]
+__all__ = ["MPE_SCHEMES", "make_env", "make_scheme", "run_mpe_bench", "main"]
 
 MPE_SCHEMES = ("dynamic", "dynamic-plain", "cbf", "none")
 """``dynamic``: dynamic shielding with the brake fallback (``terminal=True``, the default of
@@ -46,27 +47,10 @@ DURATION = 1
 EXTENT = 16.0
 
 
-class SpreadOut:
-    """An mpe2 scenario whose ``reset_world`` spawns the agents in ``[-s, s]^2`` instead
-    of ``[-1, 1]^2`` (everything else is the scenario's): the positions mpe2 draws,
-    scaled by ``s``."""
-
-    def __init__(self, scenario: Any, scale: float) -> None:
-        self._scenario = scenario
-        self.scale = float(scale)
-
-    def reset_world(self, world: Any, np_random: Any) -> None:
-        self._scenario.reset_world(world, np_random)
-        for entity in [*world.agents, *world.landmarks]:
-            entity.state.p_pos = entity.state.p_pos * self.scale
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._scenario, name)
-
-
 def spawn_scale(n: int) -> float:
-    """``s = max(1, 0.18 sqrt(N (N - 1)))`` (module docstring)."""
-    return max(1.0, 0.18 * math.sqrt(n * (n - 1)))
+    """``s = max(1, 0.18 sqrt(N (N - 1)))`` (module docstring;
+    :func:`~mbds_formal.envs.particles.growing_spawn`)."""
+    return growing_spawn(n)
 
 
 def make_env(n: int, *, max_cycles: int = 25) -> Any:
@@ -74,11 +58,14 @@ def make_env(n: int, *, max_cycles: int = 25) -> Any:
     :func:`spawn_scale` (redrawn up to 2000 times)."""
     from mbds_formal.envs import spread_v0
 
-    env = spread_v0.parallel_env(
-        N=n, brake=True, max_cycles=max_cycles, extent=EXTENT, max_resamples=2000
+    return spread_v0.parallel_env(
+        N=n,
+        brake=True,
+        max_cycles=max_cycles,
+        extent=EXTENT,
+        max_resamples=2000,
+        spawn_scale=spawn_scale(n),
     )
-    env.scenario = SpreadOut(env.scenario, spawn_scale(n))
-    return env
 
 
 def cbf_available() -> bool:

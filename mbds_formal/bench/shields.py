@@ -177,10 +177,18 @@ def recompute_bench(
     timeout: float = 30.0,
     on_row: Callable[[dict[str, Any]], object] | None = None,
 ) -> list[dict[str, Any]]:
-    """Synthesis + first query of one group shield (cache off), agents side by side; each
-    in a child process killed after ``timeout`` s (then larger groups at that k are skipped).
+    """One group shield built + its first query (cache off), agents side by side, two ways
+    per row, each in a child process killed after ``timeout`` s:
+
+    - ``scheme ms``: what the shielding schemes do (:meth:`GroupShieldFactory.build_free`
+      first: the gridworld's closed-form tables for a group that carries no obligation,
+      :class:`~mbds_formal.envs.gridworld_local.GridTables`; synthesis otherwise);
+    - ``product game ms``: the group's k-step product game synthesized with BDDs
+      (:meth:`GroupShieldFactory.build`, what a group carrying obligations with memory
+      needs); after a timeout, larger groups at that ``k`` are skipped.
+
     ``on_row(row)`` is called as each row completes (progress only)."""
-    from mbds_formal.shields.local import GroupShieldFactory
+    from mbds_formal.shields.local import GroupShield, GroupShieldFactory
 
     ab = GridworldAbstraction(grid, max(sizes))
     # a row of free cells near the middle
@@ -192,26 +200,38 @@ def recompute_bench(
             row = [ab.cell_index((r, c)) for c in run[: max(sizes)]]
             break
 
-    def one(k: int, m: int) -> dict[str, Any]:
+    def one(k: int, m: int, game: bool) -> dict[str, Any]:
         f = GroupShieldFactory(ab, k, cache=False)
         state = tuple((c,) for c in row[:m])
         t0 = time.perf_counter()
-        gs = f.build(tuple(range(m)), state)
+        light = None if game else f.build_free(tuple(range(m)), state)
+        gs = f.build(tuple(range(m)), state) if light is None else light
         gs.decide(0, state, (0,) * m)
         dt = time.perf_counter() - t0
-        return {"region states": gs.shield.region_size(), "ms": dt * 1e3}
+        out: dict[str, Any] = {"ms": dt * 1e3}
+        if isinstance(gs, GroupShield):
+            out["region states"] = gs.shield.region_size()
+        return out
 
     rows = []
     for k in ks:
         dead = False
         for m in sizes:
             row_out: dict[str, Any] = {"k": k, "group": m}
-            res = "skipped (smaller group timed out)" if dead else _in_child(one, (k, m), timeout)
+            fast = _in_child(one, (k, m, False), timeout)
+            res = (
+                "skipped (smaller group timed out)"
+                if dead
+                else _in_child(one, (k, m, True), timeout)
+            )
             if isinstance(res, str):
                 dead = True
-                row_out["ms"] = res
+                row_out["region states"] = ""
+                row_out["product game ms"] = res
             else:
-                row_out.update(res)
+                row_out["region states"] = res["region states"]
+                row_out["product game ms"] = res["ms"]
+            row_out["scheme ms"] = fast if isinstance(fast, str) else fast["ms"]
             rows.append(row_out)
             if on_row is not None:
                 on_row(row_out)

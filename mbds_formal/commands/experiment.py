@@ -123,6 +123,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--max-cycles", type=positive_int, default=25, help="mpe: steps per episode")
     p.add_argument("--no-brake", action="store_true", help="mpe: mpe2's 5 actions, no brake")
     p.add_argument(
+        "--spawn",
+        choices=("paper", "grow"),
+        default="paper",
+        help="mpe: start states in mpe2's [-1, 1]^2 (paper), or in a square that grows with N "
+        "(grow: s = max(1, 0.18 sqrt(N (N - 1))); 24 agents do not fit mpe2's square)",
+    )
+    p.add_argument(
         "--budget",
         choices=("short", "original"),
         default="short",
@@ -329,6 +336,10 @@ def _run_mpe(args: argparse.Namespace) -> int:
         ):
             if given:
                 raise ExperimentError(f"{flag} is for mbds experiment mbds (the world models)")
+    elif args.spawn != "paper":
+        raise ExperimentError(
+            "--spawn is for mbds experiment mpe (the world models learn mpe2's own starts)"
+        )
     elif not 0.0 < args.delta < 1.0:
         raise ExperimentError(f"--delta {args.delta}: the calibration level must be in (0, 1)")
     from mbds_formal.marl.mbds_experiment import MBDS_METHODS
@@ -359,6 +370,7 @@ def _run_mpe(args: argparse.Namespace) -> int:
         min_buffer=args.warmup,
         update_every=args.update_every,
     )
+    from mbds_formal.envs.particles import growing_spawn
     from mbds_formal.limits import MAX_AGENTS
 
     for n in agents:
@@ -391,6 +403,7 @@ def _run_mpe(args: argparse.Namespace) -> int:
             learner=lcfg,
             model=models[task][0] if method.endswith("+mbds") else "",
             model_sha256=models[task][1] if method.endswith("+mbds") else "",
+            spawn_scale=growing_spawn(n) if args.spawn == "grow" else 1.0,
         )
         for task in tasks
         for n in agents
@@ -511,6 +524,8 @@ def _argv(args: argparse.Namespace) -> list[str]:
         out += ["--update-every", str(args.update_every)]
     if args.no_brake:
         out.append("--no-brake")
+    if getattr(args, "spawn", "paper") != "paper":
+        out += ["--spawn", args.spawn]
     if args.executor == "local":
         out += ["--jobs", str(args.jobs)]
     else:

@@ -48,6 +48,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         metavar="FILE",
         help="MPE results: write the results document FILE (and its figures beside it)",
     )
+    p.add_argument(
+        "--beyond",
+        metavar="DIR2",
+        help="MPE results with --doc: a second mbds experiment mpe folder (the N = 24 rows), "
+        "reported in the document's section beyond the paper",
+    )
     return p
 
 
@@ -68,9 +74,9 @@ def run(args: argparse.Namespace) -> int:
     from_records = records_schema(folder)
     if from_records == MPE_SCHEMA or (from_records is None and is_mpe_results(folder)):
         return _mpe(args, folder, from_records is not None)
-    if args.doc:
+    if args.doc or args.beyond:
         raise ExperimentError(
-            f"--doc writes the document of MPE results; {folder} holds gridworld results"
+            f"--doc and --beyond are for MPE results; {folder} holds gridworld results"
         )
     if from_records is not None:
         from mbds_formal.marl.results import record_codec
@@ -107,6 +113,7 @@ def _from_records(folder: Path, codec: Any) -> list[Any]:
 def _mpe(args: argparse.Namespace, folder: Path, from_records: bool) -> int:
     from mbds_formal.fileio import atomic_write
     from mbds_formal.marl.mpe_experiment import (
+        is_mpe_results,
         learning_curves,
         mpe_doc,
         mpe_summary,
@@ -126,13 +133,26 @@ def _mpe(args: argparse.Namespace, folder: Path, from_records: bool) -> int:
 
     if is_mbds_meta(meta):
         return _mbds(args, results, meta)
+    beyond = None
+    if args.beyond:
+        if not args.doc:
+            raise ExperimentError("--beyond adds a section to the document: give --doc FILE too")
+        other = Path(args.beyond)
+        if not other.is_dir() or not is_mpe_results(other):
+            raise ExperimentError(
+                f"--beyond {other}: not a folder of mbds experiment mpe results (results.json)"
+            )
+        more, more_meta = read_mpe_results(other)
+        beyond = (more, more_meta, str(args.beyond))
     if args.doc:
         doc = Path(args.doc)
         figs = doc.with_suffix("")
         figs.mkdir(parents=True, exist_ok=True)
-        for task, n in sorted({(r.config.task, r.config.agents) for r in results}):
-            atomic_write(learning_curves(results, task, n), figs / f"{task}-N{n}.png")
-        text = mpe_doc(results, meta, source=str(args.dir), figures=figs.name)
+        drawn = [*results, *(beyond[0] if beyond else [])]
+        for task, n in sorted({(r.config.task, r.config.agents) for r in drawn}):
+            sel = [r for r in drawn if r.config.task == task and r.config.agents == n]
+            atomic_write(learning_curves(sel, task, n), figs / f"{task}-N{n}.png")
+        text = mpe_doc(results, meta, source=str(args.dir), figures=figs.name, beyond=beyond)
         atomic_write(text, doc)
     text = mpe_summary(results)
     write_output(text if text.endswith("\n") else text + "\n", args.output)

@@ -52,6 +52,7 @@ from mbds_formal.envs.gridworld_abstraction import (
     UP,
     GridworldAbstraction,
 )
+from mbds_formal.envs.pairwise import Constraints, PairConstraintTables
 from mbds_formal.errors import ShieldError
 from mbds_formal.games.explicit import eval_formula
 from mbds_formal.ltl.ast import AP, Arith, Cmp, Formula, IntRange, UnOp, Var, subformulas
@@ -62,6 +63,7 @@ __all__ = [
     "LocalGridAbstraction",
     "GridLocalView",
     "GridLocalizer",
+    "GridTables",
     "reachable_cells",
     "interaction_order",
     "cluster_agents",
@@ -458,6 +460,132 @@ def cluster_agents(
     return sorted(tuple(g) for g in comps.values())
 
 
+class GridTables(PairConstraintTables):
+    """The bounded game of a gridworld group for the built-in predicate, in closed form:
+    the ``explicit tables`` of :mod:`mbds_formal.shields.local`, exactly the tables of the
+    synthesized k-step shield (:class:`~mbds_formal.shields.kstep.KStepShield` on the
+    group's :class:`LocalGridAbstraction`), at every local state and time ``t < k``.
+
+    Why it is exact. Every agent can stay, and a state with no two agents in one cell is
+    safe once no one moves, so every safe state can be kept safe forever: the controlled
+    invariant is the safe set (:meth:`LocalGridAbstraction.controlled_invariant`). By
+    induction from the horizon, the states winning at time ``t`` are then the safe states
+    reachable in ``t`` steps, ``W_t = safe & R_t`` (all agents staying from a state of
+    ``R_t`` stays in ``R_{t+1}``), with or without the terminal condition. So a joint
+    action is safe at a group state at time ``t`` iff the state is in ``safe & R_t`` and
+    its successor is safe: no two agents in one cell, no two agents swapped. The
+    successor is a product over agents and both conditions are on pairs, so the tables
+    are pair constraints (:class:`~mbds_formal.envs.pairwise.PairConstraintTables`).
+
+    The queried state holds the positions only (a shield's tables quantify the last
+    moves ``dir`` out), so the state condition is ``R_t`` and "some last moves make the
+    positions safe": ``R_t`` is the product of each agent's cells at distance ``<= t``
+    from its anchor with the last moves that reach them in ``t`` steps (a stay, or a
+    move from a cell at distance ``<= t - 1``). Tested equal to the synthesized shield
+    on every state and time of generated groups.
+
+    Args:
+        local: the group's local abstraction.
+        anchor: the local state the shield is anchored at (one ``(pos, dir)`` per agent).
+        k: the look-ahead.
+    """
+
+    def __init__(self, local: LocalGridAbstraction, anchor: State, k: int) -> None:
+        super().__init__((STAY, UP, DOWN, LEFT, RIGHT), local.n_agents)
+        self.k = k
+        self.local = local
+        self.dist: list[dict[int, int]] = []
+        for i, s in enumerate(anchor):
+            d = {int(s[0]): 0}
+            todo = deque([int(s[0])])
+            while todo:
+                p = todo.popleft()
+                for q in local._move[i][p]:
+                    if q not in d:
+                        d[q] = d[p] + 1
+                        todo.append(q)
+            self.dist.append(d)
+        self.pairs = list(itertools.combinations(range(local.n_agents), 2))
+        self._cons_memo: dict[tuple[int, tuple], Constraints | None] = {}
+
+    def covers(self, t: int, local: tuple) -> bool:
+        """Whether the positions are reachable at time ``t < k`` (every agent within
+        ``t`` moves of its anchor)."""
+        if not 0 <= t < self.k:
+            return False
+        return all(self.dist[i].get(p, self.k + 1) <= t for i, p in enumerate(local))
+
+    def _last_moves(self, t: int, i: int, p: int) -> tuple[int, ...]:
+        """The last moves agent ``i`` can have at position ``p`` at time ``t``."""
+        d = self.dist[i]
+        out = []
+        if (t == 0 and d.get(p) == 0) or (t >= 1 and d.get(p, t) <= t - 1):
+            out.append(STAY)
+        if t >= 1:
+            r, c = self.local.cells[i][p]
+            for a in (UP, DOWN, LEFT, RIGHT):
+                e = self.local.index[i].get((r - DELTA[a][0], c - DELTA[a][1]))
+                if e is not None and d.get(e, t) <= t - 1:
+                    out.append(a)
+        return tuple(out)
+
+    def _live(self, t: int, local: tuple) -> bool:
+        """Whether the positions are in ``safe & R_t`` for some last moves."""
+        cells = [self.local.cells[i][p] for i, p in enumerate(local)]
+        if len(set(cells)) != len(cells):
+            return False
+        moves = [self._last_moves(t, i, p) for i, p in enumerate(local)]
+        if not all(moves):
+            return False
+        # an agent that may have stayed does: it then swapped with no one; the others
+        # (at distance exactly t) need last moves with no swapped pair among them
+        forced = [i for i, ms in enumerate(moves) if STAY not in ms]
+        for choice in itertools.product(*(moves[i] for i in forced)):
+            last = dict(zip(forced, choice, strict=True))
+            if not any(
+                self._swap(cells[i], last[i], cells[j], last[j])
+                for i, j in itertools.combinations(forced, 2)
+            ):
+                return True
+        return False
+
+    @staticmethod
+    def _swap(ci: Offset, ai: int, cj: Offset, aj: int) -> bool:
+        """Whether agents at ``ci``, ``cj`` that last moved ``ai``, ``aj`` just swapped."""
+        if ai == STAY or aj != _OPPOSITE[ai]:
+            return False
+        return cj == (ci[0] - DELTA[ai][0], ci[1] - DELTA[ai][1])
+
+    def constraints(self, t: int, local: tuple) -> Constraints | None:
+        """``None`` off ``safe & R_t``; else per pair of agents that can meet in one step,
+        the joint actions after which they are in different cells and have not swapped."""
+        key = (t, local)
+        if key in self._cons_memo:
+            return self._cons_memo[key]
+        out: Constraints | None = None
+        if self.covers(t, local) and self._live(t, local):
+            cells = self.local.cells
+            nxt = [[cells[i][q] for q in self.local._move[i][p]] for i, p in enumerate(local)]
+            out = {}
+            for i, j in self.pairs:
+                (ri, ci), (rj, cj) = cells[i][local[i]], cells[j][local[j]]
+                if abs(ri - rj) + abs(ci - cj) > 2:
+                    continue  # one move each cannot bring them together
+                here_i, here_j = (ri, ci), (rj, cj)
+                ok = frozenset(
+                    (a, b)
+                    for a, ni in enumerate(nxt[i])
+                    for b, nj in enumerate(nxt[j])
+                    if ni != nj and not (ni == here_j and nj == here_i)
+                )
+                if len(ok) < N_ACTIONS * N_ACTIONS:
+                    out[(i, j)] = ok
+        if len(self._cons_memo) >= 1 << 14:
+            self._cons_memo.clear()
+        self._cons_memo[key] = out
+        return out
+
+
 @dataclass(frozen=True, eq=False)
 class GridLocalView:
     """One group's local abstraction, anchored at the group's cells (see the module docstring).
@@ -479,7 +607,20 @@ class GridLocalView:
     query_vars: tuple[str, ...]
     memory_estimate: int
     base: GridworldAbstraction
+    k: int = 0
     _seen: dict = field(default_factory=dict, compare=False, repr=False)
+    _tables: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def explicit_tables(self, terminal: bool) -> GridTables:
+        """The group's tables in closed form for the built-in predicate
+        (:class:`GridTables`; the same with and without the terminal condition, which is
+        the safe set), shared by the views with the same :attr:`key`."""
+        hit = self._tables.get(self.key)
+        if hit is None:
+            if len(self._tables) >= 1 << 12:
+                self._tables.clear()
+            hit = self._tables[self.key] = GridTables(self.abstraction, self.anchor, self.k)
+        return hit
 
     def to_local(self, state: State) -> tuple[int, ...] | None:
         """The local positions of a global group state, or ``None`` if one is outside."""
@@ -517,6 +658,7 @@ class GridLocalizer:
         self._rel: dict[int, tuple[Offset, ...]] = {}
         self._keys: dict[tuple[int, ...], tuple] = {}
         self._views: dict[tuple[Group, tuple[int, ...]], GridLocalView] = {}
+        self._tables: dict[tuple, GridTables] = {}
 
     def reach(self, cell: int) -> dict[int, int]:
         hit = self._reach.get(cell)
@@ -566,7 +708,9 @@ class GridLocalizer:
         anchor = tuple((local.index[i][a], 0) for i, a in enumerate(anchors))
         memory = _MEMORY_BY_SIZE[min(len(cells), len(_MEMORY_BY_SIZE)) - 1]
         qv = tuple(f"pos{n}" for n in range(len(cells)))
-        view = GridLocalView(local, key, origin, anchor, qv, memory, base)
+        view = GridLocalView(
+            local, key, origin, anchor, qv, memory, base, self.k, _tables=self._tables
+        )
         if len(self._views) >= 1 << 14:
             self._views.clear()
         self._views[(group, tuple(cells))] = view

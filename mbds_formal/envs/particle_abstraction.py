@@ -71,6 +71,7 @@ from mbds_formal.envs.abstraction import (
     check_step,
     declare_group,
 )
+from mbds_formal.envs.pairwise import Constraints, PairConstraintTables
 from mbds_formal.envs.particles import (
     BRAKE,
     ParticlePhysics,
@@ -975,25 +976,8 @@ class PairwiseTables:
         self.actions = model.actions
         self._pairs: dict[tuple, frozenset[tuple[int, int]]] = {}
         self._hull: dict[tuple[Range, Range], Range] = {}
-        self._supports: dict[frozenset, Supports] = {}
-
-    def supports(self, ok: frozenset[tuple[int, int]]) -> Supports:
-        """``ok`` as :data:`Supports` (memoised)."""
-        hit = self._supports.get(ok)
-        if hit is None:
-            fwd: dict[int, set[int]] = {}
-            bwd: dict[int, set[int]] = {}
-            for a, b in ok:
-                fwd.setdefault(a, set()).add(b)
-                bwd.setdefault(b, set()).add(a)
-            hit = (
-                {a: frozenset(v) for a, v in fwd.items()},
-                {b: frozenset(v) for b, v in bwd.items()},
-            )
-            if len(self._supports) >= 1 << 14:
-                self._supports.clear()
-            self._supports[ok] = hit
-        return hit
+        self._tail_arrays: dict[tuple[int, int], tuple] = {}
+        self._every: dict[tuple, frozenset[tuple[int, int]]] = {}
 
     def _delta(self, j0: int, j1: int) -> Range:
         o0, o1 = self.model.offsets[j0], self.model.offsets[j1]
@@ -1073,12 +1057,88 @@ class PairwiseTables:
             return False
         return self._tails_safe((p[0], p[0]), (p[1], p[1]), t0, t1, 0)
 
+    def _brake_tails(self, v: tuple[int, int]) -> tuple:
+        """The brake tails after each action from velocity cells ``v``, as arrays
+        (memoised): which actions have a tail that comes to rest; the tails, each padded
+        with its last entry to the longest, as ``(action, n, (xlo, xhi, ylo, yhi))``; and
+        their hull over every action with a tail and every ``n >= 1``."""
+        hit = self._tail_arrays.get(v)
+        if hit is None:
+            m = self.model
+            tails = [m.brake_tail(*m.vsucc[(v[0], v[1], a)]) for a in self.actions]
+            has = np.array([t is not None for t in tails])
+            length = max([len(t) for t in tails if t is not None] + [1])
+            arr = np.zeros((len(tails), length, 4), dtype=np.int64)
+            for i, t in enumerate(tails):
+                if t is not None:
+                    for n in range(length):
+                        (xl, xh), (yl, yh) = t[min(n, len(t) - 1)]
+                        arr[i, n] = (xl, xh, yl, yh)
+            rest = arr[has, 1:] if length > 1 and has.any() else arr[has]
+            hull = None
+            if rest.size:
+                hull = (
+                    int(rest[..., 0].min()),
+                    int(rest[..., 1].max()),
+                    int(rest[..., 2].min()),
+                    int(rest[..., 3].max()),
+                )
+            hit = self._tail_arrays[v] = (has, arr, hull)
+        return hit
+
     def _brake_safe(
         self, bx: Range, by: Range, v0: tuple[int, int], v1: tuple[int, int]
     ) -> frozenset[tuple[int, int]]:
         """The ``(a, b)`` after which both agents braking forever stay safe, from relative
         cells ``bx * by`` one step on (``terminal=True``, class docstring; ``n = 0`` is
-        ``B`` itself, which :meth:`pair` has checked)."""
+        ``B`` itself, which :meth:`pair` has checked).
+
+        The same check as :meth:`_tails_safe` for every ``(a, b)`` at once, on arrays
+        (tested equal to it): first on the hull of both agents' tails (safe there: every
+        ``(a, b)`` whose tails come to rest is safe), then per ``(a, b)`` and ``n``."""
+        has0, t0, h0 = self._brake_tails(v0)
+        has1, t1, h1 = self._brake_tails(v1)
+        acts = self.actions
+        if h0 is None or h1 is None:
+            return frozenset()
+        if self._box_safe(
+            (bx[0] + h1[0] - h0[1], bx[1] + h1[1] - h0[0]),
+            (by[0] + h1[2] - h0[3], by[1] + h1[3] - h0[2]),
+        ):
+            key = (v0, v1)
+            every = self._every.get(key)
+            if every is None:
+                every = self._every[key] = frozenset(
+                    (a, b)
+                    for a, ok0 in zip(acts, has0, strict=True)
+                    if ok0
+                    for b, ok1 in zip(acts, has1, strict=True)
+                    if ok1
+                )
+            return every
+        length = max(t0.shape[1], t1.shape[1])
+        if t0.shape[1] < length:
+            t0 = np.pad(t0, ((0, 0), (0, length - t0.shape[1]), (0, 0)), mode="edge")
+        if t1.shape[1] < length:
+            t1 = np.pad(t1, ((0, 0), (0, length - t1.shape[1]), (0, 0)), mode="edge")
+        # n = 0 is B itself (checked); a tail of length 1 repeats its last entry: B again
+        a0, a1 = t0[:, None, 1:, :], t1[None, :, 1:, :]
+        q2 = self.model.q2
+
+        def gap(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+            c = np.where((lo <= 0) & (hi >= 0), 0, np.minimum(np.abs(lo), np.abs(hi)))
+            return np.maximum(c - 1, 0)
+
+        mx = gap(bx[0] + a1[..., 0] - a0[..., 1], bx[1] + a1[..., 1] - a0[..., 0])
+        my = gap(by[0] + a1[..., 2] - a0[..., 3], by[1] + a1[..., 3] - a0[..., 2])
+        ok = ~(mx * mx + my * my < q2).any(axis=2) & has0[:, None] & has1[None, :]
+        return frozenset((acts[i], acts[j]) for i, j in zip(*np.nonzero(ok), strict=True))
+
+    def _brake_safe_reference(
+        self, bx: Range, by: Range, v0: tuple[int, int], v1: tuple[int, int]
+    ) -> frozenset[tuple[int, int]]:
+        """:meth:`_brake_safe` one ``(a, b)`` at a time with :meth:`_tails_safe` (the
+        definition; tests compare the two)."""
         m = self.model
         tails0 = [m.brake_tail(*m.vsucc[(v0[0], v0[1], a)]) for a in self.actions]
         tails1 = [m.brake_tail(*m.vsucc[(v1[0], v1[1], b)]) for b in self.actions]
@@ -1091,24 +1151,21 @@ class PairwiseTables:
         )
 
 
-class GroupTables:
+class GroupTables(PairConstraintTables):
     """:class:`PairwiseTables` for one group size, queried at a local group state (the
     flat ``x0, y0, vx0, vy0, x1, ...`` of :meth:`ParticleLocalView.to_local`): the
-    ``explicit tables`` of :mod:`mbds_formal.shields.local`."""
+    ``explicit tables`` of :mod:`mbds_formal.shields.local` (the search over the pairs:
+    :class:`~mbds_formal.envs.pairwise.PairConstraintTables`)."""
 
     def __init__(self, tables: PairwiseTables, size: int) -> None:
+        super().__init__(tables.actions, size)
         self.tables = tables
         self.k = tables.k
-        self.size = size
         self.pairs = list(itertools.combinations(range(size), 2))
-        self._options: dict[tuple, tuple[frozenset[int], ...]] = {}
-        self._last: tuple[tuple, dict[tuple[int, int], frozenset]] | None = None
 
-    def _constraints(self, t: int, local: tuple) -> dict[tuple[int, int], frozenset]:
+    def constraints(self, t: int, local: tuple) -> Constraints:
         """The pairs' tables at ``local``, time ``t``, leaving out the pairs that allow
         every joint action (they constrain nothing)."""
-        if self._last is not None and self._last[0] == (t, local):
-            return self._last[1]  # a decision asks many candidates at one state
         j = self.k - t
         ag = [local[4 * i : 4 * i + 4] for i in range(self.size)]
         every = len(self.tables.actions) ** 2
@@ -1122,171 +1179,7 @@ class GroupTables:
             )
             if len(ok) < every:
                 cons[(i, n)] = ok
-        self._last = ((t, local), cons)
         return cons
-
-    def safe(self, t: int, local: tuple, joint: JointAction) -> bool:
-        """Whether every pair of the group may take its part of ``joint``."""
-        for (i, n), ok in self._constraints(t, local).items():
-            if (joint[i], joint[n]) not in ok:
-                return False
-        return True
-
-    def _pruned(self, t: int, local: tuple) -> tuple[list[set[int]], dict, bool]:
-        cons = self._constraints(t, local)
-        doms = [set(self.tables.actions) for _ in range(self.size)]
-        sup = {e: self.tables.supports(ok) for e, ok in cons.items()}
-        return doms, sup, _arc_consistent(doms, sup)
-
-    def candidates(self, t: int, local: tuple) -> tuple[frozenset[int], ...]:
-        """Per agent, a superset of :meth:`options` (arc consistency over the pairs: every
-        action of a safe joint action survives it); all empty if it proves there is none."""
-        doms, _sup, ok = self._pruned(t, local)
-        if not ok:
-            return tuple(frozenset() for _ in doms)
-        return tuple(frozenset(d) for d in doms)
-
-    def nearest(
-        self, t: int, local: tuple, proposal: JointAction, ranks: Sequence[dict[int, int]]
-    ) -> JointAction | None:
-        """The safe joint action nearest ``proposal`` in the order of
-        :func:`mbds_formal.shields.kstep.nearest` (fewest agents changed, then fewest
-        changed to an action of rank other than 0, then the smallest ranks in order), or
-        ``None`` if none is safe.
-
-        Branch and bound over the pairs' constraints, not an enumeration of the levels
-        (a group of 8 agents driven at each other can need half of them changed: 10^4
-        and more candidates per level). Agents are assigned in order, each trying its
-        actions by rank, with arc consistency at every node; a node is cut when its
-        lower bound (changes made, plus one per later agent whose proposed action has
-        left its domain, and the same for changes to a non-first action) cannot beat
-        the best found. Values in rank order visit complete assignments in the
-        tie-break's own order, so the first one found at the best cost is the answer
-        (a greedy first solution only seeds the bound). Tested equal to ``nearest``."""
-        proposal = tuple(proposal)
-        if self.safe(t, local, proposal):
-            return proposal
-        doms, sup, ok = self._pruned(t, local)
-        if not ok:
-            return None
-        n = self.size
-        order = [sorted(ranks[i], key=ranks[i].__getitem__) for i in range(n)]
-        first = [o[0] for o in order]
-
-        def cost(joint: Sequence[int]) -> tuple[int, int]:
-            ch = [i for i in range(n) if joint[i] != proposal[i]]
-            return (len(ch), sum(joint[i] != first[i] for i in ch))
-
-        def bound(ds: list[set[int]], i: int, base: tuple[int, int]) -> tuple[int, int]:
-            ch, ns = base
-            for m in range(i, n):
-                if proposal[m] not in ds[m]:
-                    ch += 1
-                    ns += first[m] not in ds[m]
-            return (ch, ns)
-
-        # a first solution: the proposal wherever arc consistency keeps it
-        greedy = [set(d) for d in doms]
-        seed: list[int] = []
-        for i in range(n):
-            rank = ranks[i]
-            pick = proposal[i] if proposal[i] in greedy[i] else min(greedy[i], key=rank.__getitem__)
-            greedy[i] = {pick}
-            if not _arc_consistent(greedy, sup):
-                break
-            seed.append(pick)
-        best: list = [None, (n + 1, n + 1), False]  # answer, its cost, found in order
-        if len(seed) == n:
-            best[0], best[1] = tuple(seed), cost(seed)
-
-        def search(ds: list[set[int]], i: int, base: tuple[int, int], chosen: list[int]) -> None:
-            if i == n:
-                c = base
-                if c < best[1] or (c == best[1] and not best[2]):
-                    best[0], best[1], best[2] = tuple(chosen), c, True
-                return
-            for a in order[i]:
-                if a not in ds[i]:
-                    continue
-                step = base
-                if a != proposal[i]:
-                    step = (base[0] + 1, base[1] + (a != first[i]))
-                trial = [set(d) for d in ds]
-                trial[i] = {a}
-                if not _arc_consistent(trial, sup):
-                    continue
-                lb = bound(trial, i + 1, step)
-                if lb > best[1] or (lb == best[1] and best[2]):
-                    continue
-                chosen.append(a)
-                search(trial, i + 1, step, chosen)
-                chosen.pop()
-
-        search(doms, 0, (0, 0), [])
-        return best[0]
-
-    def options(self, t: int, local: tuple) -> tuple[frozenset[int], ...]:
-        """Per agent, the actions it has in some safe joint action (exact: a search over
-        the pairs' constraints, pruned by arc consistency; memoised)."""
-        key = (t, local)
-        hit = self._options.get(key)
-        if hit is not None:
-            return hit
-        doms, sup, ok = self._pruned(t, local)
-        out = []
-        for i in range(self.size):
-            mine = set()
-            for a in sorted(doms[i]) if ok else []:
-                trial = [set(d) for d in doms]
-                trial[i] = {a}
-                if _satisfiable(trial, sup):
-                    mine.add(a)
-            out.append(frozenset(mine))
-        hit = tuple(out)
-        if len(self._options) >= 1 << 14:
-            self._options.clear()
-        self._options[key] = hit
-        return hit
-
-
-Supports = tuple[dict[int, frozenset[int]], dict[int, frozenset[int]]]
-"""A pair table as, per action of the first agent, the second's actions allowed with it,
-and the reverse."""
-
-
-def _arc_consistent(doms: list[set[int]], sup: dict[tuple[int, int], Supports]) -> bool:
-    """Prune ``doms`` to arc consistency (in place); ``False`` if a domain empties."""
-    none: frozenset[int] = frozenset()
-    changed = True
-    while changed:
-        changed = False
-        for (i, n), (fwd, bwd) in sup.items():
-            di, dn = doms[i], doms[n]
-            keep_i = {a for a in di if not fwd.get(a, none).isdisjoint(dn)}
-            keep_n = {b for b in dn if not bwd.get(b, none).isdisjoint(keep_i)}
-            if len(keep_i) != len(di) or len(keep_n) != len(dn):
-                doms[i], doms[n] = keep_i, keep_n
-                changed = True
-            if not keep_i or not keep_n:
-                return False
-    return all(doms)
-
-
-def _satisfiable(doms: list[set[int]], sup: dict[tuple[int, int], Supports]) -> bool:
-    """Whether one action per agent from ``doms`` meets every pair constraint
-    (backtracking with arc consistency at every choice)."""
-    if not _arc_consistent(doms, sup):
-        return False
-    free = [i for i, d in enumerate(doms) if len(d) > 1]
-    if not free:
-        return True
-    i = free[0]
-    for a in sorted(doms[i]):
-        trial = [set(d) for d in doms]
-        trial[i] = {a}
-        if _satisfiable(trial, sup):
-            return True
-    return False
 
 
 class ParticleLocalizer:

@@ -74,6 +74,7 @@ __all__ = [
     "position_offsets",
     "ParticleEnv",
     "check_agents",
+    "growing_spawn",
     "STAY",
     "LEFT",
     "RIGHT",
@@ -393,6 +394,14 @@ def position_offsets(dt: float, cell: float, v: Interval | None) -> tuple[int, i
 # ---------------------------------------------------------------- the environment
 
 
+def growing_spawn(n: int) -> float:
+    """A spawn scale for ``n`` agents, ``s = max(1, 0.18 sqrt(N (N - 1)))``: 1 up to
+    N = 6, 2.1 at 12, 4.2 at 24, 8.7 at 48. The expected number of pairs drawn too
+    close (in ``[-s, s]^2``) is then about the same at every ``N``, about two, and the
+    env redraws them (``max_resamples``)."""
+    return max(1.0, 0.18 * math.sqrt(n * (n - 1)))
+
+
 class ParticleEnv(ParallelEnv):
     """An mpe2 scenario as a PettingZoo ``ParallelEnv``, with the brake (module docstring).
 
@@ -410,6 +419,9 @@ class ParticleEnv(ParallelEnv):
     an agent at rest that brakes stays exactly where it is, so every shield has a safe
     action. After ``max_resamples`` failed draws, reset raises
     :class:`~mbds_formal.errors.ExperimentError` (too many agents for the spawn square).
+    ``spawn_scale = s`` draws in ``[-s, s]^2`` instead: mpe2's positions of agents and
+    landmarks, scaled by ``s`` (:func:`growing_spawn` keeps the agents' density near
+    mpe2's at N = 6 as N grows; mpe2's square cannot hold 24 agents that far apart).
 
     Attributes:
         world: the mpe2 world (with the brake when ``brake=True``).
@@ -439,6 +451,7 @@ class ParticleEnv(ParallelEnv):
         clearance: float = 0.01,
         extent: float = 8.0,
         max_resamples: int = 100,
+        spawn_scale: float = 1.0,
         render_mode: str | None = None,
     ) -> None:
         from mbds_formal.envs.particle_abstraction import ParticleAbstraction
@@ -449,6 +462,9 @@ class ParticleEnv(ParallelEnv):
             raise ExperimentError(f"max_cycles must be >= 1, not {max_cycles}")
         if int(max_resamples) < 0:
             raise ExperimentError(f"max_resamples must be >= 0, not {max_resamples}")
+        if not (math.isfinite(float(spawn_scale)) and float(spawn_scale) > 0):
+            raise ExperimentError(f"spawn_scale must be a positive number, not {spawn_scale}")
+        self.spawn_scale = float(spawn_scale)
         self.metadata = {"name": name, "render_modes": [], "is_parallelizable": True}
         self.render_mode = None
         self.scenario = scenario
@@ -534,6 +550,9 @@ class ParticleEnv(ParallelEnv):
         drawn = 0
         while True:
             self.scenario.reset_world(self.world, self.np_random)
+            if self.spawn_scale != 1.0:
+                for entity in [*self.world.agents, *self.world.landmarks]:
+                    entity.state.p_pos = entity.state.p_pos * self.spawn_scale
             if self.abstraction.is_safe(self.abstract_state()):
                 break
             if drawn >= self.max_resamples:

@@ -194,11 +194,16 @@ class EpisodeStats:
     seconds: float = 0.0
 
 
-def make_env(task: str, agents: int, *, max_cycles: int = 25, brake: bool = True) -> Any:
-    """The particle env ``task`` (``spread`` or ``adversary``) with ``agents`` agents.
+def make_env(
+    task: str, agents: int, *, max_cycles: int = 25, brake: bool = True, spawn_scale: float = 1.0
+) -> Any:
+    """The particle env ``task`` (``spread`` or ``adversary``) with ``agents`` agents,
+    spawned in mpe2's ``[-1, 1]^2`` scaled by ``spawn_scale`` (the frame's extent then
+    grows with it: at least 4 spawn widths, at least mpe2's 8).
 
     Raises:
-        ExperimentError: an unknown task, or a bad ``agents`` / ``max_cycles``.
+        ExperimentError: an unknown task, or a bad ``agents`` / ``max_cycles`` /
+            ``spawn_scale``.
     """
     if task == "spread":
         from mbds_formal.envs import spread_v0 as mod
@@ -206,8 +211,17 @@ def make_env(task: str, agents: int, *, max_cycles: int = 25, brake: bool = True
         from mbds_formal.envs import adversary_v0 as mod  # type: ignore[no-redef]
     else:
         raise ExperimentError(f"unknown task {task!r}: expected one of {', '.join(TASKS)}")
+    if spawn_scale == 1.0:
+        return mod.parallel_env(
+            N=agents, brake=brake, max_cycles=max_cycles, max_resamples=MAX_RESAMPLES
+        )
     return mod.parallel_env(
-        N=agents, brake=brake, max_cycles=max_cycles, max_resamples=MAX_RESAMPLES
+        N=agents,
+        brake=brake,
+        max_cycles=max_cycles,
+        max_resamples=MAX_RESAMPLES,
+        spawn_scale=spawn_scale,
+        extent=max(8.0, 4.0 * float(spawn_scale)),
     )
 
 
@@ -372,6 +386,7 @@ def train(
     checkpoint: str | Path | None = None,
     progress: Callable[[EpisodeStats], None] | None = None,
     model: Any = None,
+    spawn_scale: float = 1.0,
 ) -> list[EpisodeStats]:
     """Train ``method`` on ``task`` with ``agents`` agents for ``episodes`` episodes.
 
@@ -392,6 +407,7 @@ def train(
         progress: called with each episode's stats when it ends.
         model: the learned world model ``+mbds`` shields with
             (:func:`mbds_formal.models.files.load_model`).
+        spawn_scale: start states in mpe2's square scaled by this (:func:`make_env`).
 
     Returns:
         One :class:`EpisodeStats` per episode.
@@ -406,7 +422,7 @@ def train(
     p = _check_penalty(penalty)
     if int(episodes) < 0:
         raise ExperimentError(f"episodes must be >= 0, not {episodes}")
-    env = make_env(task, agents, max_cycles=max_cycles, brake=brake)
+    env = make_env(task, agents, max_cycles=max_cycles, brake=brake, spawn_scale=spawn_scale)
     with _deterministic_torch():
         if learner is None:
             learner = make_learner(method, task, agents, seed, config=config, brake=brake)
@@ -442,6 +458,7 @@ def evaluate(
     brake: bool = True,
     progress: Callable[[EpisodeStats], None] | None = None,
     model: Any = None,
+    spawn_scale: float = 1.0,
 ) -> list[EpisodeStats]:
     """The paper's testing phase: ``runs`` episodes of ``learner`` with exploration off
     and no training, the shield or filter still on where ``method`` has one.
@@ -453,7 +470,7 @@ def evaluate(
     """
     m = _method(method)
     p = _check_penalty(penalty)
-    env = make_env(task, agents, max_cycles=max_cycles, brake=brake)
+    env = make_env(task, agents, max_cycles=max_cycles, brake=brake, spawn_scale=spawn_scale)
     if learner.spaces != Spaces.of(env):
         raise ExperimentError(
             f"the learner is for {list(learner.spaces.agents)} with sizes "

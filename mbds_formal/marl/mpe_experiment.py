@@ -81,6 +81,7 @@ __all__ = [
     "learner_config",
     "learning_curves",
     "mpe_doc",
+    "beyond_section",
     "mpe_summary",
     "ours_vs_paper_table",
     "overhead_table",
@@ -241,6 +242,10 @@ class MpeRunConfig:
             (``""`` for the other methods).
         model_sha256: the SHA-256 of that model's weights (its sidecar's), so that a run
             id changes with the model and a run refuses a model file that changed.
+        spawn_scale: start states in mpe2's ``[-1, 1]^2`` scaled by this (1: the paper's
+            setting; ``--spawn grow``:
+            :func:`~mbds_formal.envs.particles.growing_spawn`). Left out of the record
+            at 1, so the runs of earlier sweeps keep their ids.
     """
 
     task: str = "spread"
@@ -257,6 +262,7 @@ class MpeRunConfig:
     learner: Mapping[str, Any] = field(default_factory=dict)
     model: str = ""
     model_sha256: str = ""
+    spawn_scale: float = 1.0
 
     @property
     def key(self) -> tuple[str, int, str, int]:
@@ -380,7 +386,11 @@ def run_mpe_one(
     }
     lcfg = cls(**values)
     common: dict[str, Any] = dict(
-        max_cycles=cfg.max_cycles, k=cfg.k, penalty=cfg.penalty, brake=cfg.brake
+        max_cycles=cfg.max_cycles,
+        k=cfg.k,
+        penalty=cfg.penalty,
+        brake=cfg.brake,
+        spawn_scale=cfg.spawn_scale,
     )
     if cfg.model:
         from mbds_formal.models.files import load_model, weights_sha256
@@ -1024,6 +1034,8 @@ _CSV_HEAD = [
 def _run_json(r: MpeRunResult) -> dict[str, Any]:
     c = asdict(r.config)
     c["learner"] = dict(r.config.learner)
+    if r.config.spawn_scale == 1.0:
+        del c["spawn_scale"]  # as in the run records (_config_json)
     return {
         "config": c,
         "train": {
@@ -1275,15 +1287,60 @@ def _ran_on(meta: Mapping[str, Any]) -> str:
     return f"on {ex} (`--executor ray`)"
 
 
+def beyond_section(
+    beyond: tuple[Sequence[MpeRunResult], Mapping[str, Any], str] | None,
+    figures: str | None,
+) -> str:
+    """The doc's section on the rows beyond the paper's N (:func:`mpe_doc`)."""
+    if not beyond or not beyond[0]:
+        return (
+            "These results have no N = 24 runs. mpe2's [-1, 1]² square cannot hold 24 agents"
+            " apart by the collision distance plus the clearance (the env finds no safe"
+            " start state in 100,001 draws). Run `mbds experiment mpe --task spread --agents"
+            " 24 --methods maddpg+ds,maddpg+safe --spawn grow ... -o DIR` and pass DIR to"
+            " `mbds report ... --beyond DIR`.\n"
+        )
+    results, meta, source = beyond
+    scales = sorted({f"{r.config.spawn_scale:.2f}" for r in results})
+    eps = sorted({r.config.episodes for r in results})
+    seeds = sorted({len(v) for v in _groups(results).values()})
+    cs = claims(results)
+    parts = [
+        f"From `{source}` (generated from its results.json and episodes.csv).\n",
+        f"- Command: `{meta.get('command', '(not recorded)')}`",
+        f"- Wall time {_clock(float(meta.get('wall_seconds', 0.0)))} {_ran_on(meta)}; "
+        f"training episodes per run: {', '.join(map(str, eps))}; seeds per cell: "
+        f"{', '.join(map(str, seeds))}; the learner config and budget as above.",
+        f"- **Not the paper's start states.** mpe2's [-1, 1]² square cannot hold 24 agents"
+        f" apart by the collision distance plus the clearance, so these runs spawn agents"
+        f" and landmarks in mpe2's square scaled by s = {', '.join(scales)}"
+        " (`--spawn grow`: s = max(1, 0.18 sqrt(N (N − 1))), which keeps the expected"
+        " number of too-close pairs per draw about the same at every N). The agents are"
+        " sparser than at N = 12 in the paper's square, and the landmarks farther apart:"
+        " the rewards here are not comparable with the N ≤ 12 rows.\n",
+        ours_vs_paper_table(results),
+        "Claims within these runs (same tests as above; (c) and (d) need two values of N):\n",
+        claims_table(cs) if cs else "(none: these runs have one method)\n",
+        overhead_table(results),
+    ]
+    if figures:
+        for task, n in sorted({(r.config.task, r.config.agents) for r in results}):
+            parts.append(f"![{task} N={n}]({figures}/{task}-N{n}.png)\n")
+    return "\n".join(parts)
+
+
 def mpe_doc(
     results: Sequence[MpeRunResult],
     meta: Mapping[str, Any],
     *,
     source: str,
     figures: str | None = None,
+    beyond: tuple[Sequence[MpeRunResult], Mapping[str, Any], str] | None = None,
 ) -> str:
     """``docs/results/mpe.md``: generated from the results alone (``source``: the results
-    folder it names; ``figures``: the folder of the figures, relative to the doc)."""
+    folder it names; ``figures``: the folder of the figures, relative to the doc;
+    ``beyond``: the results, meta and folder of a second sweep, the rows beyond the
+    paper's N, in a section of their own)."""
     rows = table_rows(results)
     eps = sorted({r.config.episodes for r in results})
     seeds = sorted({len(v) for v in _groups(results).values()})
@@ -1310,7 +1367,6 @@ def mpe_doc(
         )
         or "no shielded run at N = 12 in these results"
     )
-    n24 = [r for r in rows if r["task"] == "spread" and r["agents"] == 24]
     top = max((r.config.agents for r in results), default=0)
     big = [r.seconds / max(1, r.config.episodes + r.config.test_runs) for r in results]
     big = [x for x, r in zip(big, results, strict=True) if r.config.agents == top]
@@ -1390,20 +1446,7 @@ def mpe_doc(
         " step for DS at N = 12.)\n",
         overhead_table(results),
         "## Beyond the paper: spread at N = 24\n",
-        (
-            "The N = 24 rows are in the table above."
-            if n24
-            else "These results have no N = 24 runs. When this document was written, "
-            "`mbds experiment mpe --task spread --agents 24 --methods maddpg+ds,maddpg+safe"
-            " ...` stopped at its first reset with `no safe start state for 24 agents in"
-            " 100001 draws`: the particle env draws all N start positions at once in mpe2's"
-            " fixed [-1, 1]² square and redraws the whole set until every pair is apart by the"
-            " collision distance plus the clearance (in the abstraction's cells), which"
-            " at N = 24 never happens (at N = 12 it takes about 2,000 draws a reset)."
-            " The env has to place agents differently (one at a time, or in a square"
-            " that grows with N) before these rows can run."
-        )
-        + "\n",
+        beyond_section(beyond, figures),
         "## What a user with more machines should run\n",
         "The same command with more episodes and seeds, e.g. `mbds experiment mpe --task"
         " spread,adversary --agents 4,8,12 --methods"
@@ -1436,6 +1479,8 @@ def _config_from_json(doc: dict[str, Any]) -> MpeRunConfig:
 def _config_json(cfg: MpeRunConfig) -> dict[str, Any]:
     c = asdict(cfg)
     c["learner"] = _jsonable(dict(cfg.learner))
+    if cfg.spawn_scale == 1.0:
+        del c["spawn_scale"]  # the paper's square: the record of an earlier sweep
     return c
 
 

@@ -25,7 +25,9 @@ gives the same shield:
   carries no obligation, :meth:`GroupShieldFactory.build_free` then returns an
   :class:`ExplicitGroupShield` on them instead of synthesizing the product game: the
   same safe joint actions, at a cost that does not grow with the game (the particle
-  worlds solve groups pairwise, :class:`~mbds_formal.envs.particle_abstraction.PairwiseTables`).
+  worlds solve groups pairwise, :class:`~mbds_formal.envs.particle_abstraction.PairwiseTables`;
+  the gridworld's k-step game is its one-step game, since every agent can stay,
+  :class:`~mbds_formal.envs.gridworld_local.GridTables`).
 
 Nothing here names a concrete abstraction: the gridworld's local views live in
 :mod:`mbds_formal.envs.gridworld_local`, the particle worlds' in
@@ -346,7 +348,8 @@ class ExplicitTables(Protocol):
 @dataclass(frozen=True)
 class ExplicitGroupShield:
     """A group shield answered from :class:`ExplicitTables` (module docstring), with the
-    queries of :class:`GroupShield`; valid at every state of the view's ranges.
+    queries of :class:`GroupShield`; valid at every state of the view's ranges, or, where
+    the tables have ``covers(t, local)``, at the states they cover at time ``t``.
 
     Attributes:
         group, anchor: as :class:`GroupShield`.
@@ -378,8 +381,15 @@ class ExplicitGroupShield:
         return local
 
     def covers(self, t: int, state: State, memory: Memory = ()) -> bool:
-        """Whether ``t < k`` and the state lies in the view's ranges."""
-        return 0 <= t < self.tables.k and self.view.to_local(tuple(state)) is not None
+        """Whether ``t < k`` and the state lies in the view's ranges (and, where the
+        tables say which states are reachable at time ``t``, their ``covers``)."""
+        if not 0 <= t < self.tables.k:
+            return False
+        local = self.view.to_local(tuple(state))
+        if local is None:
+            return False
+        hook = getattr(self.tables, "covers", None)
+        return True if hook is None else bool(hook(t, local))
 
     def allowed(self, t: int, state: State, memory: Memory = ()) -> frozenset[JointAction]:
         """Every safe joint action (enumerated over the agents' options)."""

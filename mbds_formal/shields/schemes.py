@@ -32,7 +32,7 @@ from mbds_formal.shields.dynamic import DynamicShielding
 from mbds_formal.shields.factored import FactoredShielding
 from mbds_formal.shields.files import ShieldFile
 from mbds_formal.shields.interface import Shielding
-from mbds_formal.shields.local import GroupShield, GroupShieldFactory
+from mbds_formal.shields.local import AnyGroupShield, GroupShield, GroupShieldFactory
 from mbds_formal.shields.mealy import enumerate_mealy
 from mbds_formal.shields.obligations import CompiledSpec, compile_spec
 from mbds_formal.symbolic.backend import BackendName
@@ -49,7 +49,7 @@ __all__ = [
 ]
 
 Groups = Callable[
-    [Any, GridworldAbstraction, State, CompiledSpec | None], list[tuple[Group, GroupShield]]
+    [Any, GridworldAbstraction, State, CompiledSpec | None], list[tuple[Group, AnyGroupShield]]
 ]
 """``(scheme just reset, abstraction, state, compiled spec) -> [(group, its shield)]``: the
 group shields whose Mealy machines a shield file stores."""
@@ -253,6 +253,10 @@ def synthesize(
         def allowed(t: int, cs: tuple[int, ...], q: tuple[int, ...] = (), gs=gs) -> frozenset:
             return gs.allowed(t, tuple((c,) for c in cs), q)
 
+        # a shield that needed no synthesis (closed-form tables) carries no obligation
+        monitors, memory = (
+            (gs.shield.game.monitors, gs.shield.memory) if isinstance(gs, GroupShield) else ([], ())
+        )
         sf.machines.append(
             enumerate_mealy(
                 allowed,
@@ -260,8 +264,8 @@ def synthesize(
                 g,
                 mine,
                 k,
-                monitors=gs.shield.game.monitors,
-                memory=gs.shield.memory,
+                monitors=monitors,
+                memory=memory,
                 max_states=max_states,
             )
         )
@@ -273,7 +277,7 @@ def synthesize(
 
 def _central_groups(
     sh: CentralizedShielding, ab: GridworldAbstraction, state: State, spec: CompiledSpec | None
-) -> list[tuple[Group, GroupShield]]:
+) -> list[tuple[Group, AnyGroupShield]]:
     # the central shield on the cells reachable in k steps: the same machine, much faster
     group = tuple(range(ab.n_agents))
     factory = GroupShieldFactory(ab, sh.k, terminal=sh.terminal, cache=False, spec=spec)
@@ -283,14 +287,14 @@ def _central_groups(
 
 def _factored_groups(
     sh: FactoredShielding, ab: GridworldAbstraction, state: State, spec: CompiledSpec | None
-) -> list[tuple[Group, GroupShield]]:
+) -> list[tuple[Group, AnyGroupShield]]:
     return [(g, gs) for g, gs, _t in sh.shields.values()]
 
 
 def _dynamic_groups(
     sh: DynamicShielding, ab: GridworldAbstraction, state: State, spec: CompiledSpec | None
-) -> list[tuple[Group, GroupShield]]:
-    return [(g, gs) for g, (gs, _t) in sh.shields.items()]
+) -> list[tuple[Group, AnyGroupShield]]:
+    return [(g, gs) for g, (gs, _t) in [*sh.shields.items(), *sh.free.items()]]
 
 
 register(

@@ -11,7 +11,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from mbds_formal.bench.mpe import make_env
@@ -209,3 +209,22 @@ def test_table_search_picks_what_nearest_picks():
         assert got == nearest(prop, lambda j, tab=tab, local=local: tab.safe(0, local, j), ranks)
         changed += got != prop
     assert changed >= 10
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.integers(-12, 12),
+    st.integers(0, 6),
+    st.integers(-12, 12),
+    st.integers(0, 6),
+    st.tuples(st.integers(-M.nv, M.nv), st.integers(-M.nv, M.nv)),
+    st.tuples(st.integers(-M.nv, M.nv), st.integers(-M.nv, M.nv)),
+)
+def test_brake_tables_on_arrays_equal_the_definition(x, w, y, h, v0, v1):
+    """The array form of the brake check (with its hull shortcut) allows exactly the
+    ``(a, b)`` that :meth:`PairwiseTables._tails_safe` allows one at a time, wherever
+    it is asked (the relative box one step on is safe: :meth:`PairwiseTables.pair`)."""
+    bx, by = (x, x + w), (y, y + h)
+    assume(BRAKING._box_safe(bx, by))
+    fresh = PairwiseTables(M, 2, terminal=True)
+    assert fresh._brake_safe(bx, by, v0, v1) == fresh._brake_safe_reference(bx, by, v0, v1)

@@ -104,27 +104,30 @@ def test_merge_split_and_reuse_counters():
 
 
 def test_reuse_until_expiry_and_cache_by_relative_configuration():
+    from mbds_formal.shields.local import GroupShieldFactory
+
     grid = parse_map("grid\n.........\n.........\n.........\n")
     ab = GridworldAbstraction(grid, 1)
     sh = DynamicShielding(ab, 2)
     s = ab.state_of_cells([(1, 2)])
     sh.reset(s)
-    first = sh.shields[(0,)][0]
+    first = sh.free[(0,)][0]  # no obligation: the closed-form tables, nothing synthesized
     sh.step(s, (STAY,))
-    assert sh.shields[(0,)][0] is first  # reused while not expired
+    assert sh.free[(0,)][0] is first  # reused while not expired
     sh.step(s, (STAY,))
-    sh.step(s, (STAY,))  # expired after k = 2 steps: rebuilt, from the cache (same place)
-    assert sh.recomputes == 2 and sh.cache_hits >= 1  # the first shield, then the expiry
-    # same neighbourhood one cell to the right: the same k-step shield object
-    before = sh.synthesized
+    sh.step(s, (STAY,))  # expired after k = 2 steps: rebuilt
+    assert sh.recomputes == 2 and sh.synthesized == 0
+    # the tables are shared by the views of one neighbourhood, one cell to the right too
     t = ab.state_of_cells([(1, 3)])
     sh.reset(t)
-    sh.step(t, (RIGHT,))
-    assert sh.synthesized == before
+    assert sh.free[(0,)][0].tables is first.tables
+    # synthesized shields are cached on the same key: same neighbourhood, same k-step shield
+    f = GroupShieldFactory(ab, 2)
+    a = f.build((0,), s)
+    assert f.build((0,), t).shield is a.shield and f.cache_hits == 1 and f.synthesized == 1
     # the edge of the map looks different: a new shield
-    e = ab.state_of_cells([(0, 0)])
-    sh.reset(e)
-    assert sh.synthesized == before + 1
+    f.build((0,), ab.state_of_cells([(0, 0)]))
+    assert f.synthesized == 2
 
 
 def test_border_pair_passes_under_dynamic_shielding():
