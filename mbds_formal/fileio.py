@@ -3,6 +3,9 @@
 - :func:`read_text`: a binary file, or text in another encoding, fails with one
   line that points at the first byte that is not UTF-8 (``file:line:col: ...``),
   not with Python's ``UnicodeDecodeError``.
+- :func:`read_json`: the same for JSON documents; a syntax error (a truncated file)
+  is a :class:`~mbds_formal.errors.FormatError` at its line and column, an
+  unreadable file one that says why.
 - :func:`atomic_write`: the data go to a temporary sibling renamed into place, so
   a failure never leaves a half-written file; the file gets the mode the user's
   umask gives new files, and an error names the user's path, not the temporary;
@@ -13,6 +16,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from collections.abc import Iterator
@@ -21,7 +25,7 @@ from typing import IO, Any
 
 from mbds_formal.errors import FormatError, MbdsError
 
-__all__ = ["read_text", "atomic_write", "atomic_open", "umask_mode"]
+__all__ = ["read_text", "read_json", "atomic_write", "atomic_open", "umask_mode"]
 
 
 def read_text(
@@ -52,6 +56,26 @@ def read_text(
             file=str(path),
             line=line,
             column=column,
+        ) from None
+
+
+def read_json(path: str | Path, what: str = "the file") -> Any:
+    """The JSON document in ``path`` (read with :func:`read_text`).
+
+    Raises:
+        FormatError: the file cannot be read ("cannot read {what}: why"), is not UTF-8,
+            or is not valid JSON (at the error's line and column: a truncated file?).
+    """
+    file = str(path)
+    try:
+        text = read_text(path, what)
+    except OSError as e:
+        raise FormatError(f"cannot read {what}: {e.strerror or e}", file=file) from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise FormatError(
+            f"not valid JSON ({e.msg}; a truncated file?)", file=file, line=e.lineno, column=e.colno
         ) from None
 
 

@@ -73,7 +73,7 @@ from pathlib import Path
 from typing import Any, Generic, Protocol, TypeVar
 
 from mbds_formal.errors import ExperimentError, FormatError
-from mbds_formal.fileio import atomic_write, read_text
+from mbds_formal.fileio import atomic_write, read_json
 
 __all__ = [
     "CRASH_HOOK",
@@ -221,14 +221,7 @@ def read_record(path: Path, codec: RecordCodec[C, R]) -> Outcome[C, R]:
             schema, an id that is not its configuration's, a result the codec refuses).
     """
     file = str(path)
-    try:
-        doc = json.loads(read_text(path, "a run record"))
-    except OSError as e:
-        raise FormatError(f"cannot read the run record: {e.strerror or e}", file=file) from None
-    except json.JSONDecodeError as e:
-        raise FormatError(
-            f"not valid JSON ({e.msg}; a truncated file?)", file=file, line=e.lineno, column=e.colno
-        ) from None
+    doc = read_json(path, "the run record")
     if not isinstance(doc, dict) or doc.get("schema") != RECORD_SCHEMA:
         raise FormatError(f"not a run record (schema {RECORD_SCHEMA!r})", file=file)
     if doc.get("results_schema") != codec.schema:

@@ -61,7 +61,7 @@ from typing import Any
 import numpy as np
 
 from mbds_formal.errors import ExperimentError, FormatError
-from mbds_formal.fileio import atomic_write, read_text
+from mbds_formal.fileio import atomic_write, read_json, read_text
 from mbds_formal.marl.executor import Executor, Outcome, RecordCodec, SweepReport, run_sweep
 from mbds_formal.marl.results import ALPHA, welch
 
@@ -1159,14 +1159,7 @@ def read_mpe_results(folder: Path) -> tuple[list[MpeRunResult], dict[str, Any]]:
     """
     path = Path(folder) / "results.json"
     file = str(path)
-    try:
-        doc = json.loads(read_text(path, "an MPE experiment's results.json"))
-    except OSError as e:
-        raise FormatError(f"cannot read the results: {e.strerror or e}", file=file) from None
-    except json.JSONDecodeError as e:
-        raise FormatError(
-            f"not valid JSON ({e.msg}; a truncated file?)", file=file, line=e.lineno, column=e.colno
-        ) from None
+    doc = read_json(path, "the results")
     if not isinstance(doc, dict) or doc.get("schema") != MPE_SCHEMA:
         found = doc.get("schema") if isinstance(doc, dict) else None
         raise FormatError(f"schema {found!r}, not {MPE_SCHEMA!r}", file=file)
@@ -1321,6 +1314,7 @@ def beyond_section(
         ours_vs_paper_table(results),
         "Claims within these runs (same tests as above; (c) and (d) need two values of N):\n",
         claims_table(cs) if cs else "(none: these runs have one method)\n",
+        "Shield overhead per step, inside training:\n",
         overhead_table(results),
     ]
     if figures:
@@ -1458,8 +1452,29 @@ def mpe_doc(
         " Each run is one Ray task, so CPUs up to the number of runs help (`--jobs N`"
         " does the same on one machine)."
         f" {per_episode}\n",
+        three_hours(results, meta),
     ]
     return "\n".join(parts)
+
+
+THREE_HOURS = 3 * 3600.0
+"""The issue's budget for the whole table on the 2-core machine."""
+
+
+def three_hours(results: Sequence[MpeRunResult], meta: Mapping[str, Any]) -> str:
+    """What the table's wall time says about the issue's budget of about 3 hours."""
+    wall = float(meta.get("wall_seconds", 0.0))
+    eps = sorted({r.config.episodes for r in results})
+    if wall <= 0 or len(eps) != 1:
+        return ""
+    fill = int(eps[0] * THREE_HOURS / wall)
+    return (
+        f"The budget: the whole table took {_clock(wall)} here, within the issue's bound of"
+        f" about 3 hours on this 2-core machine. Scaling the episodes with the time, about"
+        f" {fill} episodes per run would fill the 3 hours if a run's cost grew linearly with"
+        " its episodes (it grows a little faster: the episodes before the warm-up make no"
+        " update, so this is an upper estimate); such a run was not made.\n"
+    )
 
 
 # ---------------------------------------------------------------- run records

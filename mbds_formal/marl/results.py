@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from mbds_formal.errors import FormatError
-from mbds_formal.fileio import atomic_write, read_text
+from mbds_formal.fileio import atomic_write, read_json, read_text
 
 __all__ = [
     "ALPHA",
@@ -678,17 +678,7 @@ def read_results(folder: Path, *, episodes: bool = True) -> list[RunResult]:
     """
     path = Path(folder) / "results.json"
     file = str(path)
-    try:
-        text = read_text(path, "an experiment's results.json")
-    except OSError as e:
-        why = e.strerror or str(e)
-        raise FormatError(f"cannot read the experiment results: {why}", file=file) from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise FormatError(
-            f"not valid JSON ({e.msg}; a truncated file?)", file=file, line=e.lineno, column=e.colno
-        ) from None
+    doc = read_json(path, "the experiment results")
     if not isinstance(doc, dict) or doc.get("schema") not in _READABLE:
         found = doc.get("schema") if isinstance(doc, dict) else None
         raise FormatError(

@@ -308,6 +308,40 @@ def test_generated_strategies_meet_the_spec_automata():
     assert checked > 20
 
 
+def _outputs_depend_on_inputs(sg: SpecGame) -> int:
+    """The nodes of the enumerated strategy whose successors differ in their outputs
+    (a Moore system commits to its outputs before it sees the inputs: none)."""
+    graph = enumerate_strategy(extract_strategy(solve_gr1(sg.game)), max_nodes=5000)
+    outs = sg.spec.outputs()
+    return sum(
+        1
+        for n in graph
+        if len({tuple(graph.nodes[m]["state"][k] for k in outs) for m in graph.successors(n)}) > 1
+    )
+
+
+def test_moore_strategies_meet_the_spec_automata_and_commit_first():
+    """Moore strategies from ``.ltl`` specs, model-checked in closed loop against the
+    spec's own automata like the Mealy ones, and their outputs never depend on the
+    inputs they answer (checked to fail on a Mealy strategy that copies its input)."""
+    checked = 0
+    examples = [p for p in LTL_EXAMPLES if "unrealizable" not in str(p)]
+    games = [load_spec_game(p, moore=True) for p in examples]
+    games += [
+        spec_game(parse_spec(generated_spec(seed), "gen.ltl"), moore=True, lines=[])
+        for seed in range(0, 120, 3)
+    ]
+    for sg in games:
+        if solve_gr1(sg.game, reorder="never").realizable:
+            assert check_closed_loop(sg) > 0
+            assert _outputs_depend_on_inputs(sg) == 0
+            checked += 1
+    assert checked > 5
+    copy = parse_spec("input r : bool\noutput g : bool\nguarantee G(g <-> r)\n", "c.ltl")
+    assert _outputs_depend_on_inputs(spec_game(copy, lines=[])) > 0
+    assert not solve_gr1(spec_game(copy, moore=True, lines=[]).game).realizable
+
+
 def test_the_closed_loop_check_catches_a_wrong_arena():
     """Dropping a guarantee monitor from the arena makes the checker fail."""
     text = "input r : bool\noutput g : bool\nguarantee G(r -> F[0..1] g)\nguarantee !g\n"

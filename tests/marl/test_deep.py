@@ -247,19 +247,28 @@ def test_updates_follow_the_schedule():
     }
 
 
-@pytest.mark.parametrize("name", ["maddpg", "ddpg"])
-def test_the_same_seed_gives_the_same_updates(name):
-    cfg = DDPGConfig(**{**TINY, "update_every": 1}) if name == "ddpg" else None
-    cfg = cfg or MADDPGConfig(**{**TINY, "update_every": 1})
+UPDATES = 1000
+"""The issue's determinism bar: the same seed gives the same first 1000 updates."""
 
-    def losses(seed):
-        stats = train(name + "+ds", "spread", 4, seed, 3, config=cfg)
+
+@pytest.mark.parametrize("name", ["maddpg", "ddpg"])
+def test_the_same_seed_gives_the_same_first_1000_updates(name):
+    """Two shielded training runs from one seed make the same first 1000 updates (every
+    loss of every agent, bit for bit); another seed does not. Small nets, N = 2 and an
+    update every step keep the 2 x 1000 updates to seconds."""
+    small = {"batch_size": 16, "min_buffer": 16, "update_every": 1, "hidden": (8, 8)}
+    cfg = DDPGConfig(**small) if name == "ddpg" else MADDPGConfig(**small)
+    episodes = -(-(UPDATES + small["min_buffer"]) // 25)  # 25 steps an episode
+
+    def losses(seed, n):
+        stats = train(name + "+ds", "spread", 2, seed, n, config=cfg)
         return [u for s in stats for u in s.losses]
 
-    a, b, c = losses(5), losses(5), losses(6)
-    assert len(a) >= 40
-    assert a == b
-    assert a != c
+    a, b = losses(5, episodes), losses(5, episodes)
+    assert len(a) >= UPDATES
+    assert a[:UPDATES] == b[:UPDATES]
+    c = losses(6, 2)
+    assert c and a[: len(c)] != c
 
 
 # ---------------------------------------------------------------- the loop

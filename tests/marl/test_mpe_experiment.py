@@ -201,3 +201,18 @@ def test_torch_missing_says_how_to_install(capsys, tmp_path, monkeypatch):
     code, _, err = run(capsys, "experiment", "mpe", "-o", tmp_path / "o")
     assert code == 2 and "pip install 'mbds-formal[learn]'" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_the_committed_doc_is_rederived_from_its_data():
+    """docs/results/mpe.md is what `mbds report docs/results/mpe --doc ... --beyond
+    docs/results/mpe24` makes of the committed results (every number and verdict)."""
+    from tests.conftest import REPO
+
+    root = REPO / "docs" / "results"
+    results, meta = read_mpe_results(root / "mpe")
+    beyond = None
+    if (root / "mpe24" / "results.json").is_file():
+        more, more_meta = read_mpe_results(root / "mpe24")
+        beyond = (more, more_meta, "docs/results/mpe24")
+    text = mpe_doc(results, meta, source="docs/results/mpe", figures="mpe", beyond=beyond)
+    assert text == (root / "mpe.md").read_text(encoding="utf-8")

@@ -28,8 +28,8 @@ from mbds_formal.shields.obligations import compile_spec
 from tests.shields.helpers import small_maps, starts
 from tests.strategies import safety_formulas
 
-CASES = 500
-"""Random (map, spec, k) product games per run (1000 took 30 s of CI's budget)."""
+CASES = 1000
+"""Random (map, spec, k) product games per run (the issue asks for at least 1000 in CI)."""
 
 
 def position_atoms(n_agents: int, n_cells: int) -> st.SearchStrategy[Formula]:
