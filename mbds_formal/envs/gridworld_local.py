@@ -201,9 +201,13 @@ class LocalGridAbstraction:
         self.globals = globals_
         self.index = [{c: n for n, c in enumerate(cs)} for cs in self.cells]
         self._n = len(self.cells)
-        self.order = tuple(interaction_order(self.cells) if order is None else order)
-        if sorted(self.order) != list(range(self._n)):
-            raise ShieldError(f"variable order {self.order} is not a permutation of the agents")
+        self._order: tuple[int, ...] | None = None
+        if order is not None:
+            self._order = tuple(order)
+            if sorted(self._order) != list(range(self._n)):
+                raise ShieldError(
+                    f"variable order {self._order} is not a permutation of the agents"
+                )
         self._move = [
             [
                 tuple(
@@ -214,6 +218,16 @@ class LocalGridAbstraction:
             ]
             for i, cs in enumerate(self.cells)
         ]
+
+    @property
+    def order(self) -> tuple[int, ...]:
+        """The agents in the order :meth:`declare` puts their BDD variables
+        (:func:`interaction_order` unless given; computed when first asked: the
+        closed-form tables of :class:`GridTables` need no BDD, and for a crowd of 30 the
+        order search takes seconds)."""
+        if self._order is None:
+            self._order = tuple(interaction_order(self.cells))
+        return self._order
 
     @property
     def n_agents(self) -> int:
