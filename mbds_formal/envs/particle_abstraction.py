@@ -1094,8 +1094,9 @@ class PairwiseTables:
         ``B`` itself, which :meth:`pair` has checked).
 
         The same check as :meth:`_tails_safe` for every ``(a, b)`` at once, on arrays
-        (tested equal to it): first on the hull of both agents' tails (safe there: every
-        ``(a, b)`` whose tails come to rest is safe), then per ``(a, b)`` and ``n``."""
+        (tested equal to it, one ``(a, b)`` at a time): first on the hull of both agents'
+        tails (safe there: every ``(a, b)`` whose tails come to rest is safe), then per
+        ``(a, b)`` and ``n``."""
         has0, t0, h0 = self._brake_tails(v0)
         has1, t1, h1 = self._brake_tails(v1)
         acts = self.actions
@@ -1133,22 +1134,6 @@ class PairwiseTables:
         my = gap(by[0] + a1[..., 2] - a0[..., 3], by[1] + a1[..., 3] - a0[..., 2])
         ok = ~(mx * mx + my * my < q2).any(axis=2) & has0[:, None] & has1[None, :]
         return frozenset((acts[i], acts[j]) for i, j in zip(*np.nonzero(ok), strict=True))
-
-    def _brake_safe_reference(
-        self, bx: Range, by: Range, v0: tuple[int, int], v1: tuple[int, int]
-    ) -> frozenset[tuple[int, int]]:
-        """:meth:`_brake_safe` one ``(a, b)`` at a time with :meth:`_tails_safe` (the
-        definition; tests compare the two)."""
-        m = self.model
-        tails0 = [m.brake_tail(*m.vsucc[(v0[0], v0[1], a)]) for a in self.actions]
-        tails1 = [m.brake_tail(*m.vsucc[(v1[0], v1[1], b)]) for b in self.actions]
-        return frozenset(
-            (a, b)
-            for a, t0 in zip(self.actions, tails0, strict=True)
-            if t0 is not None
-            for b, t1 in zip(self.actions, tails1, strict=True)
-            if t1 is not None and self._tails_safe(bx, by, t0, t1, 1)
-        )
 
 
 class GroupTables(PairConstraintTables):

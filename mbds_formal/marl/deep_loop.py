@@ -211,10 +211,6 @@ def make_env(
         from mbds_formal.envs import adversary_v0 as mod  # type: ignore[no-redef]
     else:
         raise ExperimentError(f"unknown task {task!r}: expected one of {', '.join(TASKS)}")
-    if spawn_scale == 1.0:
-        return mod.parallel_env(
-            N=agents, brake=brake, max_cycles=max_cycles, max_resamples=MAX_RESAMPLES
-        )
     return mod.parallel_env(
         N=agents,
         brake=brake,

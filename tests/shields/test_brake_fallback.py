@@ -227,4 +227,13 @@ def test_brake_tables_on_arrays_equal_the_definition(x, w, y, h, v0, v1):
     bx, by = (x, x + w), (y, y + h)
     assume(BRAKING._box_safe(bx, by))
     fresh = PairwiseTables(M, 2, terminal=True)
-    assert fresh._brake_safe(bx, by, v0, v1) == fresh._brake_safe_reference(bx, by, v0, v1)
+    tails0 = [M.brake_tail(*M.vsucc[(v0[0], v0[1], a)]) for a in fresh.actions]
+    tails1 = [M.brake_tail(*M.vsucc[(v1[0], v1[1], b)]) for b in fresh.actions]
+    definition = frozenset(
+        (a, b)
+        for a, t0 in zip(fresh.actions, tails0, strict=True)
+        if t0 is not None
+        for b, t1 in zip(fresh.actions, tails1, strict=True)
+        if t1 is not None and fresh._tails_safe(bx, by, t0, t1, 1)
+    )
+    assert fresh._brake_safe(bx, by, v0, v1) == definition
