@@ -978,6 +978,7 @@ class PairwiseTables:
         self._hull: dict[tuple[Range, Range], Range] = {}
         self._tail_arrays: dict[tuple[int, int], tuple] = {}
         self._every: dict[tuple, frozenset[tuple[int, int]]] = {}
+        self._sets: dict[bytes, frozenset[tuple[int, int]]] = {}
 
     def _delta(self, j0: int, j1: int) -> Range:
         o0, o1 = self.model.offsets[j0], self.model.offsets[j1]
@@ -1000,6 +1001,28 @@ class PairwiseTables:
         cx = 0 if bx[0] <= 0 <= bx[1] else min(abs(bx[0]), abs(bx[1]))
         cy = 0 if by[0] <= 0 <= by[1] else min(abs(by[0]), abs(by[1]))
         return not self.model.collide(cx, cy)
+
+    def unconstrained(
+        self, j: int, p: tuple[int, int], v0: tuple[int, int], v1: tuple[int, int]
+    ) -> bool:
+        """A quick sufficient test that :meth:`pair` allows every ``(a, b)``: the relative
+        box of everywhere the two agents can be is safe. That box is ``p`` plus the
+        second agent's offsets minus the first's: with the terminal condition, their
+        :meth:`CellModel.stop_box` (now, one step on with any action, then braking to
+        rest), which holds every box :meth:`_brake_safe` checks; without it, their
+        :meth:`CellModel.reach` within ``j`` steps, which holds ``p``, ``B`` and
+        ``B + Δ(V)``. (Tested: wherever it says so, :meth:`pair` allows every
+        ``(a, b)``.)"""
+        m = self.model
+        if self.terminal:
+            b0, b1 = m.stop_box(*v0), m.stop_box(*v1)
+            if b0 is None or b1 is None:
+                return False
+        else:
+            b0, b1 = m.reach(v0[0], v0[1], j), m.reach(v1[0], v1[1], j)
+        (x0, x1), (y0, y1) = b0[0], b0[1]
+        (u0, u1), (w0, w1) = b1[0], b1[1]
+        return self._box_safe((p[0] + u0 - x1, p[0] + u1 - x0), (p[1] + w0 - y1, p[1] + w1 - y0))
 
     def pair(self, j: int, p: tuple[int, int], v0: tuple[int, int], v1: tuple[int, int]):  # noqa: ANN201
         """The safe ``(a, b)`` of a pair at relative cell ``p`` with velocity cells
@@ -1127,13 +1150,22 @@ class PairwiseTables:
         q2 = self.model.q2
 
         def gap(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-            c = np.where((lo <= 0) & (hi >= 0), 0, np.minimum(np.abs(lo), np.abs(hi)))
-            return np.maximum(c - 1, 0)
+            # cells between 0 and [lo, hi], less one (CellModel.collide): lo > 0 gives lo,
+            # hi < 0 gives -hi, an interval holding 0 gives 0
+            return np.maximum(np.maximum(lo, -hi) - 1, 0)
 
         mx = gap(bx[0] + a1[..., 0] - a0[..., 1], bx[1] + a1[..., 1] - a0[..., 0])
         my = gap(by[0] + a1[..., 2] - a0[..., 3], by[1] + a1[..., 3] - a0[..., 2])
         ok = ~(mx * mx + my * my < q2).any(axis=2) & has0[:, None] & has1[None, :]
-        return frozenset((acts[i], acts[j]) for i, j in zip(*np.nonzero(ok), strict=True))
+        key = ok.tobytes()
+        hit = self._sets.get(key)
+        if hit is None:
+            # one frozenset per table: the group search memoises its own tables by it
+            hit = frozenset((acts[i], acts[j]) for i, j in zip(*np.nonzero(ok), strict=True))
+            if len(self._sets) >= 1 << 14:
+                self._sets.clear()
+            self._sets[key] = hit
+        return hit
 
 
 class GroupTables(PairConstraintTables):
@@ -1155,13 +1187,13 @@ class GroupTables(PairConstraintTables):
         ag = [local[4 * i : 4 * i + 4] for i in range(self.size)]
         every = len(self.tables.actions) ** 2
         cons = {}
+        tab = self.tables
         for i, n in self.pairs:
-            ok = self.tables.pair(
-                j,
-                (ag[n][0] - ag[i][0], ag[n][1] - ag[i][1]),
-                (ag[i][2], ag[i][3]),
-                (ag[n][2], ag[n][3]),
-            )
+            p = (ag[n][0] - ag[i][0], ag[n][1] - ag[i][1])
+            v0, v1 = (ag[i][2], ag[i][3]), (ag[n][2], ag[n][3])
+            if tab.unconstrained(j, p, v0, v1):
+                continue
+            ok = tab.pair(j, p, v0, v1)
             if len(ok) < every:
                 cons[(i, n)] = ok
         return cons
