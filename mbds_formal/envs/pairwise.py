@@ -74,6 +74,8 @@ class PairConstraintTables:
         self.actions = tuple(actions)
         self.size = size
         self._bit = {a: 1 << r for r, a in enumerate(self.actions)}
+        self._index = {a: r for r, a in enumerate(self.actions)}
+        self._low = [(d & -d).bit_length() - 1 for d in range(1 << len(self.actions))]
         self._full = (1 << len(self.actions)) - 1
         self._options: dict[tuple, tuple[frozenset[int], ...]] = {}
         self._supports: dict[frozenset, Supports] = {}
@@ -96,19 +98,19 @@ class PairConstraintTables:
         hit = self._supports.get(ok)
         if hit is None:
             n = len(self.actions)
+            index, low = self._index, self._low
             fwd, bwd = [0] * n, [0] * n  # per action index: the other agent's mask
             for a, b in ok:
-                ra, rb = self._bit[a].bit_length() - 1, self._bit[b].bit_length() - 1
+                ra, rb = index[a], index[b]
                 fwd[ra] |= 1 << rb
                 bwd[rb] |= 1 << ra
             # first[d]: the first agent's actions allowed with some action of mask d, the
             # union over d's bits of bwd (built from d without its lowest bit); second alike
             first, second = [0] * (self._full + 1), [0] * (self._full + 1)
             for d in range(1, self._full + 1):
-                low = d & -d
-                r = low.bit_length() - 1
-                first[d] = first[d ^ low] | bwd[r]
-                second[d] = second[d ^ low] | fwd[r]
+                r, rest = low[d], d & (d - 1)
+                first[d] = first[rest] | bwd[r]
+                second[d] = second[rest] | fwd[r]
             hit = (first, second)
             if len(self._supports) >= 1 << 14:
                 self._supports.clear()

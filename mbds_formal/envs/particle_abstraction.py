@@ -103,6 +103,17 @@ _BRAKE_STEPS = 256
 _MEMORY_BY_SIZE = (8 << 20, 32 << 20, 64 << 20, 128 << 20, 256 << 20)
 
 
+def touching(boxes: np.ndarray, q2: int) -> np.ndarray:
+    """Per pair of agents, whether their cell boxes (rows ``xlo, xhi, ylo, yhi``) may
+    collide: the relative box's point nearest ``(0, 0)`` does
+    (:meth:`CellModel.collide`); ``(n, n)``, symmetric."""
+    b = boxes
+    gx = np.maximum(0, np.maximum(b[None, :, 0] - b[:, None, 1], b[:, None, 0] - b[None, :, 1]))
+    gy = np.maximum(0, np.maximum(b[None, :, 2] - b[:, None, 3], b[:, None, 2] - b[None, :, 3]))
+    mx, my = np.maximum(gx - 1, 0), np.maximum(gy - 1, 0)
+    return mx * mx + my * my < q2
+
+
 class CellModel:
     """The cell tables of a particle world at one resolution (shared by the global
     abstraction and every local view): velocity successors per (cell, cell, action),
@@ -685,6 +696,7 @@ class ParticleAbstraction(_Cells):
         )
         self.doms = [d] * n_agents
         self._localizers: dict[int, ParticleLocalizer] = {}
+        self._box_offsets: dict[tuple[int, int, int], tuple[int, int, int, int]] = {}
 
     def spec_params(self) -> dict[str, int]:
         """The integer parameters of ``specs/mpe/*.ltl`` for this abstraction."""
@@ -743,19 +755,26 @@ class ParticleAbstraction(_Cells):
     (:mod:`mbds_formal.shields.local`)."""
 
     def _boxes(self, state: State, t: int) -> np.ndarray:
-        rows = []
         m = self.model
+        offs = self._box_offsets
+        rows = []
         for s in state:
             x, y, vx, vy = (int(v) for v in s)
-            (xl, xh), (yl, yh), _, _ = m.reach(vx, vy, t)
-            if m.brake:
-                stop = m.stop_box(vx, vy)
-                # a tail that does not come to rest (never at the default resolutions)
-                # may go anywhere: such an agent is grouped with every other
-                far = 4 * _MAX_CELLS
-                (sxl, sxh), (syl, syh) = ((-far, far), (-far, far)) if stop is None else stop[:2]
-                xl, xh, yl, yh = min(xl, sxl), max(xh, sxh), min(yl, syl), max(yh, syh)
-            rows.append((x + xl, x + xh, y + yl, y + yh))
+            key = (vx, vy, t)
+            o = offs.get(key)
+            if o is None:
+                (xl, xh), (yl, yh), _, _ = m.reach(vx, vy, t)
+                if m.brake:
+                    stop = m.stop_box(vx, vy)
+                    # a tail that does not come to rest (never at the default resolutions)
+                    # may go anywhere: such an agent is grouped with every other
+                    far = 4 * _MAX_CELLS
+                    (sxl, sxh), (syl, syh) = (
+                        ((-far, far), (-far, far)) if stop is None else stop[:2]
+                    )
+                    xl, xh, yl, yh = min(xl, sxl), max(xh, sxh), min(yl, syl), max(yh, syh)
+                o = offs[key] = (xl, xh, yl, yh)
+            rows.append((x + o[0], x + o[1], y + o[2], y + o[3]))
         return np.array(rows, dtype=np.int64).reshape(len(rows), 4)
 
     def cluster(self, state: State, radius: int) -> list[Group]:
@@ -767,10 +786,7 @@ class ParticleAbstraction(_Cells):
         t = max(1, math.ceil(radius / 2))
         b = self._boxes(tuple(state), t)
         n = len(b)
-        gx = np.maximum(0, np.maximum(b[None, :, 0] - b[:, None, 1], b[:, None, 0] - b[None, :, 1]))
-        gy = np.maximum(0, np.maximum(b[None, :, 2] - b[:, None, 3], b[:, None, 2] - b[None, :, 3]))
-        mx, my = np.maximum(gx - 1, 0), np.maximum(gy - 1, 0)
-        near = mx * mx + my * my < self.model.q2
+        near = touching(b, self.model.q2)
         parent = list(range(n))
 
         def find(a: int) -> int:
@@ -979,6 +995,8 @@ class PairwiseTables:
         self._tail_arrays: dict[tuple[int, int], tuple] = {}
         self._every: dict[tuple, frozenset[tuple[int, int]]] = {}
         self._sets: dict[bytes, frozenset[tuple[int, int]]] = {}
+        self._pads: dict[tuple[tuple[int, int], int], np.ndarray] = {}
+        self._extents: dict[tuple[int, tuple[int, int]], tuple[int, int, int, int] | None] = {}
 
     def _delta(self, j0: int, j1: int) -> Range:
         o0, o1 = self.model.offsets[j0], self.model.offsets[j1]
@@ -1002,27 +1020,37 @@ class PairwiseTables:
         cy = 0 if by[0] <= 0 <= by[1] else min(abs(by[0]), abs(by[1]))
         return not self.model.collide(cx, cy)
 
+    def extent(self, j: int, v: tuple[int, int]) -> tuple[int, int, int, int] | None:
+        """Where an agent in velocity cells ``v`` can be, as cell offsets ``xlo, xhi, ylo,
+        yhi`` from its cell, for :meth:`unconstrained`: with the terminal condition, its
+        :meth:`CellModel.stop_box` (now, one step on with any action, then braking to
+        rest; ``None`` where a tail does not come to rest); without it, its
+        :meth:`CellModel.reach` within ``j`` steps (memoised)."""
+        key = (j, v)
+        if key in self._extents:
+            return self._extents[key]
+        m = self.model
+        box = m.stop_box(*v) if self.terminal else m.reach(v[0], v[1], j)
+        out = None if box is None else (box[0][0], box[0][1], box[1][0], box[1][1])
+        self._extents[key] = out
+        return out
+
     def unconstrained(
         self, j: int, p: tuple[int, int], v0: tuple[int, int], v1: tuple[int, int]
     ) -> bool:
         """A quick sufficient test that :meth:`pair` allows every ``(a, b)``: the relative
-        box of everywhere the two agents can be is safe. That box is ``p`` plus the
-        second agent's offsets minus the first's: with the terminal condition, their
-        :meth:`CellModel.stop_box` (now, one step on with any action, then braking to
-        rest), which holds every box :meth:`_brake_safe` checks; without it, their
-        :meth:`CellModel.reach` within ``j`` steps, which holds ``p``, ``B`` and
+        box of everywhere the two agents can be (``p`` plus the second agent's
+        :meth:`extent` minus the first's) is safe. With the terminal condition that box
+        holds every box :meth:`_brake_safe` checks; without it, it holds ``p``, ``B`` and
         ``B + Δ(V)``. (Tested: wherever it says so, :meth:`pair` allows every
         ``(a, b)``.)"""
-        m = self.model
-        if self.terminal:
-            b0, b1 = m.stop_box(*v0), m.stop_box(*v1)
-            if b0 is None or b1 is None:
-                return False
-        else:
-            b0, b1 = m.reach(v0[0], v0[1], j), m.reach(v1[0], v1[1], j)
-        (x0, x1), (y0, y1) = b0[0], b0[1]
-        (u0, u1), (w0, w1) = b1[0], b1[1]
-        return self._box_safe((p[0] + u0 - x1, p[0] + u1 - x0), (p[1] + w0 - y1, p[1] + w1 - y0))
+        b0, b1 = self.extent(j, v0), self.extent(j, v1)
+        if b0 is None or b1 is None:
+            return False
+        return self._box_safe(
+            (p[0] + b1[0] - b0[1], p[0] + b1[1] - b0[0]),
+            (p[1] + b1[2] - b0[3], p[1] + b1[3] - b0[2]),
+        )
 
     def pair(self, j: int, p: tuple[int, int], v0: tuple[int, int], v1: tuple[int, int]):  # noqa: ANN201
         """The safe ``(a, b)`` of a pair at relative cell ``p`` with velocity cells
@@ -1109,6 +1137,19 @@ class PairwiseTables:
             hit = self._tail_arrays[v] = (has, arr, hull)
         return hit
 
+    def _padded(self, v: tuple[int, int], length: int) -> np.ndarray:
+        """:meth:`_brake_tails`' tails from ``v``, each holding its last entry up to
+        ``length`` (memoised)."""
+        key = (v, length)
+        hit = self._pads.get(key)
+        if hit is None:
+            arr = self._brake_tails(v)[1]
+            hit = np.pad(arr, ((0, 0), (0, length - arr.shape[1]), (0, 0)), mode="edge")
+            if len(self._pads) >= 1 << 12:
+                self._pads.clear()
+            self._pads[key] = hit
+        return hit
+
     def _brake_safe(
         self, bx: Range, by: Range, v0: tuple[int, int], v1: tuple[int, int]
     ) -> frozenset[tuple[int, int]]:
@@ -1142,9 +1183,9 @@ class PairwiseTables:
             return every
         length = max(t0.shape[1], t1.shape[1])
         if t0.shape[1] < length:
-            t0 = np.pad(t0, ((0, 0), (0, length - t0.shape[1]), (0, 0)), mode="edge")
+            t0 = self._padded(v0, length)
         if t1.shape[1] < length:
-            t1 = np.pad(t1, ((0, 0), (0, length - t1.shape[1]), (0, 0)), mode="edge")
+            t1 = self._padded(v1, length)
         # n = 0 is B itself (checked); a tail of length 1 repeats its last entry: B again
         a0, a1 = t0[:, None, 1:, :], t1[None, :, 1:, :]
         q2 = self.model.q2
@@ -1182,18 +1223,32 @@ class GroupTables(PairConstraintTables):
 
     def constraints(self, t: int, local: tuple) -> Constraints:
         """The pairs' tables at ``local``, time ``t``, leaving out the pairs that allow
-        every joint action (they constrain nothing)."""
+        every joint action (they constrain nothing). Pairs whose :meth:`PairwiseTables.
+        extent` boxes cannot touch are left out at once, all pairs together (the test of
+        :meth:`PairwiseTables.unconstrained`, on arrays); the rest are looked up."""
         j = self.k - t
-        ag = [local[4 * i : 4 * i + 4] for i in range(self.size)]
-        every = len(self.tables.actions) ** 2
-        cons = {}
         tab = self.tables
+        ag = [local[4 * i : 4 * i + 4] for i in range(self.size)]
+        far = 4 * _MAX_CELLS  # an extent that is None is everywhere
+        rows = []
+        for x, y, vx, vy in ag:
+            e = tab.extent(j, (vx, vy))
+            if e is None:
+                rows.append((x - far, x + far, y - far, y + far))
+            else:
+                rows.append((x + e[0], x + e[1], y + e[2], y + e[3]))
+        near = touching(np.array(rows, dtype=np.int64), tab.model.q2)
+        every = len(tab.actions) ** 2
+        cons = {}
         for i, n in self.pairs:
-            p = (ag[n][0] - ag[i][0], ag[n][1] - ag[i][1])
-            v0, v1 = (ag[i][2], ag[i][3]), (ag[n][2], ag[n][3])
-            if tab.unconstrained(j, p, v0, v1):
+            if not near[i, n]:
                 continue
-            ok = tab.pair(j, p, v0, v1)
+            ok = tab.pair(
+                j,
+                (ag[n][0] - ag[i][0], ag[n][1] - ag[i][1]),
+                (ag[i][2], ag[i][3]),
+                (ag[n][2], ag[n][3]),
+            )
             if len(ok) < every:
                 cons[(i, n)] = ok
         return cons
@@ -1210,6 +1265,7 @@ class ParticleLocalizer:
         self.pairwise = PairwiseTables(self.model, k) if k <= 2 else None
         self.braking = PairwiseTables(self.model, k, terminal=True) if self.model.brake else None
         self._tables: dict[tuple[bool, int], GroupTables] = {}
+        self._names: dict[int, tuple[str, ...]] = {}
 
     def _group_tables(self, terminal: bool, size: int) -> GroupTables | None:
         pair = self.braking if terminal else self.pairwise
@@ -1235,7 +1291,10 @@ class ParticleLocalizer:
             rel.append((x, y, vx, vy))
         local = LocalParticleAbstraction(m, doms, (group, (ox, oy)))
         anchor = tuple(rel)
-        qv = tuple(n for i in range(len(group)) for n, _ in local.state_variables(i))
+        qv = self._names.get(len(group))
+        if qv is None:  # the names depend on the size only
+            qv = tuple(n for i in range(len(group)) for n, _ in local.state_variables(i))
+            self._names[len(group)] = qv
         memory = _MEMORY_BY_SIZE[min(len(group), len(_MEMORY_BY_SIZE)) - 1]
         view = ParticleLocalView(
             local,

@@ -134,3 +134,35 @@ def test_the_quick_test_fires() -> None:
         tab = PairwiseTables(MODEL, 2, terminal=terminal)
         assert tab.unconstrained(2, (14, 14), (0, 0), (0, 0))
         assert not tab.unconstrained(2, (0, 1), (0, 0), (0, 0))
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.booleans(),
+    st.integers(0, 1),
+    st.lists(
+        st.tuples(
+            st.integers(-8, 8),
+            st.integers(-8, 8),
+            st.integers(-MODEL.nv, MODEL.nv),
+            st.integers(-MODEL.nv, MODEL.nv),
+        ),
+        min_size=2,
+        max_size=6,
+    ),
+)
+def test_group_constraints_are_every_constraining_pair(terminal, t, agents) -> None:
+    """A group's constraints (pairs left out at once where their extents cannot touch)
+    are exactly the pairs whose own table forbids something, each with that table."""
+    from mbds_formal.envs.particle_abstraction import GroupTables
+
+    tab = PairwiseTables(MODEL, 2, terminal=terminal)
+    group = GroupTables(tab, len(agents))
+    local = tuple(v for a in agents for v in a)
+    want = {}
+    for i, n in itertools.combinations(range(len(agents)), 2):
+        (xi, yi, vxi, vyi), (xn, yn, vxn, vyn) = agents[i], agents[n]
+        ok = tab.pair(2 - t, (xn - xi, yn - yi), (vxi, vyi), (vxn, vyn))
+        if len(ok) < len(ACTIONS) ** 2:
+            want[(i, n)] = ok
+    assert group.constraints(t, local) == want
