@@ -44,12 +44,15 @@ the brake fallback below), ``central`` (one game over all agents on the
 abstraction's whole frame: measured feasible for 2 agents only, refused beyond),
 ``cbf`` (the decentralized CBF filter, :class:`mbds_formal.shields.cbf.CBFFilter`),
 ``none`` (unshielded, as ``--no-shield``); ``factored`` is refused (it needs a
-bounded map partitioned in advance). With the brake, ``--terminal`` is the default
-on a particle world: every dynamic group shield ends its horizon in the *brake
-fallback* (every pair of agents can still brake to rest without colliding,
+bounded map partitioned in advance). ``--terminal`` is the default on a particle
+world: every dynamic group shield ends its horizon in the *fallback*, with the brake
+the brake fallback (every pair of agents can still brake to rest without colliding,
 :class:`~mbds_formal.envs.particle_abstraction.PairwiseTables`), so it never steers
-into a state with no safe action; ``--no-terminal`` runs the plain k-step game of
-the paper, which can. ``--steps`` defaults to 25 (the episode length, mpe2's ``max_cycles``);
+into a state with no safe action; with ``--no-brake`` the coasting fallback (every pair
+coasting from there does not collide within the run; a group with no joint action
+that keeps it coasts, ``docs/particles.md``). ``--no-terminal`` runs the plain k-step
+game of the paper, which can reach a state with no safe action. ``--steps`` defaults
+to 25 (the episode length, mpe2's ``max_cycles``);
 ``--position-resolution``/``--velocity-resolution`` set the abstraction's cells.
 ``--model MODEL --no-brake`` shields over the *learned* abstraction of a calibrated
 world model (``mbds model train``; :mod:`mbds_formal.models.abstraction`) in place
@@ -125,14 +128,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--terminal",
         action="store_true",
-        help="end the horizon in the invariant (with --env and the brake: the default, the "
-        "brake fallback)",
+        help="end the horizon in the invariant (with --env: the default, the brake fallback, "
+        "or without the brake the coasting fallback)",
     )
     p.add_argument(
         "--no-terminal",
         action="store_true",
-        help="--env: the plain k-step game, no brake fallback (it can reach a state with no "
-        "safe action)",
+        help="--env: the plain k-step game, no fallback (it can reach a state with no safe action)",
     )
     p.add_argument("--steps", type=int, help="steps to run (default 100; 25 with --env)")
     p.add_argument("--proposals", choices=PROPOSALS, default="random", help="default random")
@@ -533,12 +535,7 @@ def _run_particles(args: argparse.Namespace) -> int:
         raise ShieldError("--map is for the gridworld, not a particle world (--env)")
     if args.terminal and args.no_terminal:
         raise ShieldError("--terminal and --no-terminal: give one of them")
-    if args.terminal and args.no_brake:
-        raise ShieldError(
-            "--terminal on a particle world is the brake fallback: it needs the brake "
-            "(leave out --no-brake)"
-        )
-    terminal = not (args.no_brake or args.no_terminal)
+    terminal = not args.no_terminal
     if args.no_shield and args.scheme not in (None, "none"):
         raise ShieldError(f"--no-shield and --scheme {args.scheme}: give one of them")
     scheme = "none" if args.no_shield else (args.scheme or "dynamic")
@@ -590,7 +587,12 @@ def _run_particles(args: argparse.Namespace) -> int:
 
     if result.error is not None:
         print(f"mbds: note: {result.error}; the proposal ran, and the run stopped", file=sys.stderr)
-    fallback = ", brake fallback" if terminal and scheme == "dynamic" else ""
+    fallback = ""
+    if terminal and scheme == "dynamic":
+        fallback = ", coasting fallback" if args.no_brake else ", brake fallback"
+        n_fell = int(getattr(shielding, "fallbacks", 0))
+        if n_fell:
+            fallback += f" ({n_fell} group decisions coasted or braked: no safe joint action)"
     what = {"none": "unshielded", "cbf": "CBF filter"}.get(scheme, f"{scheme} shield, k={k}")
     what += fallback
     if args.model is not None:

@@ -74,6 +74,7 @@ from mbds_formal.envs.abstraction import (
 from mbds_formal.envs.pairwise import Constraints, PairConstraintTables
 from mbds_formal.envs.particles import (
     BRAKE,
+    EPS,
     ParticlePhysics,
     position_offsets,
     velocity_successor,
@@ -100,7 +101,17 @@ Domains = tuple[Range, Range, Range, Range]
 _MAX_CELLS = 1 << 14
 _BRAKE_STEPS = 256
 """A brake tail that has not come to rest after this many steps counts as unsafe."""
+_COAST_STEPS = 64
+"""A coast tail is followed step by step for at most this many steps, then bounded by
+its settle box (:meth:`CellModel.coast_tail`)."""
+DEFAULT_HORIZON = 1000
+"""Steps a coast tail covers unless told (the envs pass their episode length)."""
 _MEMORY_BY_SIZE = (8 << 20, 32 << 20, 64 << 20, 128 << 20, 256 << 20)
+
+
+def _pad_interval(lo: float, hi: float) -> tuple[float, float]:
+    """``[lo, hi]`` widened outward by :data:`EPS` relative (against float rounding)."""
+    return (lo - EPS * abs(lo), hi + EPS * abs(hi))
 
 
 def touching(boxes: np.ndarray, q2: int) -> np.ndarray:
@@ -213,7 +224,8 @@ class CellModel:
         self._reach: dict[tuple[int, int, int], Domains] = {}
         self._layers: dict[tuple[int, int], list[Domains]] = {}
         self._tails: dict[tuple[Range, Range], list[tuple[Range, Range]] | None] = {}
-        self._stops: dict[tuple[int, int], Domains | None] = {}
+        self._stops: dict[tuple[int, int, int], Domains | None] = {}
+        self._coasts: dict[tuple[Range, Range, int], list[tuple[Range, Range]] | None] = {}
 
     # ------------------------------------------------------------ cells
     def velocity_interval(self, j: int) -> tuple[float, float] | None:
@@ -323,19 +335,96 @@ class CellModel:
         self._tails[key] = out
         return out
 
-    def stop_box(self, vx: int, vy: int) -> Domains | None:
+    def velocity_hull(self, r: Range) -> tuple[float, float]:
+        """The closed hull of the velocities of cells ``r[0]..r[1]`` (one axis)."""
+        lo = self.velocity_interval(r[0]) or (0.0, 0.0)
+        hi = self.velocity_interval(r[1]) or (0.0, 0.0)
+        return (lo[0], hi[1])
+
+    def coast_tail(self, rx: Range, ry: Range, horizon: int) -> list[tuple[Range, Range]] | None:
+        """Per time ``n = 0, 1, ...``: the position offsets (cells, per axis) an agent whose
+        velocity cells lie in ``rx * ry`` can have after coasting (action 0, no force)
+        ``n`` steps in a row, for every ``n <= horizon``; the last entry holds every
+        later one (its *settle box*). ``None`` without damping (coasting never slows).
+
+        Not layer by layer over the cells: near rest a velocity cell holds speeds up to
+        ``h_v`` that decay but never leave the cell, so cells would drift without bound.
+        The velocity is followed as an interval instead, ``v' = (1 - damping) v ± δ``
+        (``δ`` the contact disturbance, padded outward; a speed clamp only scales a
+        velocity toward 0, so where it may act the interval takes in 0), and the
+        displacement ``Σ v dt`` with it. Once ``|v| dt / damping`` is under a quarter
+        cell (or after :data:`_COAST_STEPS` steps) the rest is bounded at once: with
+        ``|v_m| <= (1 - damping)^(m-n) |v_n| + δ / damping``, the displacement from step
+        ``n`` on stays within ``dt (|v_n| + (horizon - n) δ) / damping``. The horizon
+        matters only through ``δ`` (at most a few 1e-6 per step here); the memo key
+        includes it."""
+        key = (rx, ry, horizon)
+        if key in self._coasts:
+            return self._coasts[key]
+        phys = self.physics
+        damping = float(phys.damping)
+        out: list[tuple[Range, Range]] | None = None
+        if damping > 0.0:
+            keep, dt, delta = 1.0 - damping, float(phys.dt), float(self.delta)
+            vel = [self.velocity_hull(rx), self.velocity_hull(ry)]
+            disp = [(0.0, 0.0), (0.0, 0.0)]
+            out = [((0, 0), (0, 0))]
+            for n in range(_COAST_STEPS + 1):
+                vmax = max(abs(v) for iv in vel for v in iv)
+                if vmax * dt / damping <= self.hp / 4 or n == _COAST_STEPS:
+                    rest = dt * (vmax + max(horizon - n, 0) * delta) / damping
+                    if rest > 0.0:  # exactly 0 at rest with no disturbance: it stays put
+                        rest = rest * (1.0 + EPS) + EPS * self.hp
+                    out.append(
+                        (
+                            position_offsets(1.0, self.hp, (disp[0][0] - rest, disp[0][1] + rest)),
+                            position_offsets(1.0, self.hp, (disp[1][0] - rest, disp[1][1] + rest)),
+                        )
+                    )
+                    break
+                disp = [
+                    _pad_interval(d[0] + v[0] * dt, d[1] + v[1] * dt)
+                    for d, v in zip(disp, vel, strict=True)
+                ]
+                out.append(
+                    (
+                        position_offsets(1.0, self.hp, disp[0]),
+                        position_offsets(1.0, self.hp, disp[1]),
+                    )
+                )
+                nxt = [_pad_interval(keep * v[0] - delta, keep * v[1] + delta) for v in vel]
+                if phys.max_speed is not None:
+                    top = math.hypot(
+                        max(abs(nxt[0][0]), abs(nxt[0][1])), max(abs(nxt[1][0]), abs(nxt[1][1]))
+                    )
+                    if top > phys.max_speed:
+                        nxt = [(min(v[0], 0.0), max(v[1], 0.0)) for v in nxt]
+                vel = nxt
+        self._coasts[key] = out
+        return out
+
+    def fallback_tail(
+        self, rx: Range, ry: Range, horizon: int = DEFAULT_HORIZON
+    ) -> list[tuple[Range, Range]] | None:
+        """The fallback's tail from velocity cells ``rx * ry``: braking to rest
+        (:meth:`brake_tail`) with the brake, coasting (:meth:`coast_tail`) without it."""
+        if self.brake:
+            return self.brake_tail(rx, ry)
+        return self.coast_tail(rx, ry, horizon)
+
+    def stop_box(self, vx: int, vy: int, horizon: int = DEFAULT_HORIZON) -> Domains | None:
         """Hull of the position offsets of an agent in velocity cells ``(vx, vy)``, now,
-        after one step with any action, and on every brake trajectory after it: where
-        the brake fallback of :class:`PairwiseTables` (``terminal=True``) can take it;
-        ``None`` where a tail does not come to rest (memoised)."""
-        key = (vx, vy)
+        after one step with any action, and on every fallback trajectory after it
+        (:meth:`fallback_tail`): where the fallback of :class:`PairwiseTables`
+        (``terminal=True``) can take it; ``None`` where a tail does not end (memoised)."""
+        key = (vx, vy, horizon)
         if key in self._stops:
             return self._stops[key]
         ox, oy = self.offsets[vx], self.offsets[vy]
         xl, xh, yl, yh = min(0, ox[0]), max(0, ox[1]), min(0, oy[0]), max(0, oy[1])
         box: Domains | None = None
         for a in self.actions:
-            tail = self.brake_tail(*self.vsucc[(vx, vy, a)])
+            tail = self.fallback_tail(*self.vsucc[(vx, vy, a)], horizon)
             if tail is None:
                 break
             for (txl, txh), (tyl, tyh) in tail:
@@ -651,9 +740,11 @@ class ParticleAbstraction(_Cells):
             these resolutions (the learned abstraction passes its own,
             :class:`mbds_formal.models.abstraction.LearnedAbstraction`); its own
             resolutions and brake flag then hold.
+        horizon: the steps the coasting fallback covers (:meth:`CellModel.coast_tail`;
+            the envs pass their episode length). Unused with the brake.
 
     Raises:
-        ShieldError: ``n_agents < 1``, an impossible resolution, or a bad extent.
+        ShieldError: ``n_agents < 1``, an impossible resolution, a bad extent or horizon.
     """
 
     def __init__(
@@ -667,9 +758,13 @@ class ParticleAbstraction(_Cells):
         extent: float = 8.0,
         brake: bool = True,
         model: CellModel | None = None,
+        horizon: int = DEFAULT_HORIZON,
     ) -> None:
         if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 1:
             raise ShieldError(f"a particle world needs at least one agent, not {n_agents!r}")
+        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+            raise ShieldError(f"the fallback's horizon is a number of steps >= 1, not {horizon!r}")
+        self.horizon = horizon
         self.model = model or CellModel(
             physics,
             position_resolution=position_resolution,
@@ -764,15 +859,13 @@ class ParticleAbstraction(_Cells):
             o = offs.get(key)
             if o is None:
                 (xl, xh), (yl, yh), _, _ = m.reach(vx, vy, t)
-                if m.brake:
-                    stop = m.stop_box(vx, vy)
-                    # a tail that does not come to rest (never at the default resolutions)
-                    # may go anywhere: such an agent is grouped with every other
-                    far = 4 * _MAX_CELLS
-                    (sxl, sxh), (syl, syh) = (
-                        ((-far, far), (-far, far)) if stop is None else stop[:2]
-                    )
-                    xl, xh, yl, yh = min(xl, sxl), max(xh, sxh), min(yl, syl), max(yh, syh)
+                # and the fallback's reach (braking or coasting): a tail that does not end
+                # (never at the default resolutions) may go anywhere: such an agent is
+                # grouped with every other
+                stop = m.stop_box(vx, vy, self.horizon)
+                far = 4 * _MAX_CELLS
+                (sxl, sxh), (syl, syh) = ((-far, far), (-far, far)) if stop is None else stop[:2]
+                xl, xh, yl, yh = min(xl, sxl), max(xh, sxh), min(yl, syl), max(yh, syh)
                 o = offs[key] = (xl, xh, yl, yh)
             rows.append((x + o[0], x + o[1], y + o[2], y + o[3]))
         return np.array(rows, dtype=np.int64).reshape(len(rows), 4)
@@ -977,11 +1070,9 @@ class PairwiseTables:
     abstraction's brake successors, and in closed loop on mpe2's physics.
     """
 
-    def __init__(self, model: CellModel, k: int, *, terminal: bool = False) -> None:
-        if terminal and not model.brake:
-            raise ShieldError(
-                "the particle tables' terminal condition is the brake fallback: it needs brake=True"
-            )
+    def __init__(
+        self, model: CellModel, k: int, *, terminal: bool = False, horizon: int = DEFAULT_HORIZON
+    ) -> None:
         if not terminal and not 1 <= k <= 2:
             raise ShieldError(f"closed-form particle tables exist for k <= 2 only, not k = {k}")
         if k < 1:
@@ -989,6 +1080,9 @@ class PairwiseTables:
         self.model = model
         self.k = k
         self.terminal = terminal
+        self.horizon = int(horizon)
+        self.fallback = BRAKE if model.brake else 0
+        """The fallback's action: the brake, or coasting (mpe2's action 0, no force)."""
         self.actions = model.actions
         self._pairs: dict[tuple, frozenset[tuple[int, int]]] = {}
         self._hull: dict[tuple[Range, Range], Range] = {}
@@ -1030,7 +1124,7 @@ class PairwiseTables:
         if key in self._extents:
             return self._extents[key]
         m = self.model
-        box = m.stop_box(*v) if self.terminal else m.reach(v[0], v[1], j)
+        box = m.stop_box(v[0], v[1], self.horizon) if self.terminal else m.reach(v[0], v[1], j)
         out = None if box is None else (box[0][0], box[0][1], box[1][0], box[1][1])
         self._extents[key] = out
         return out
@@ -1100,10 +1194,11 @@ class PairwiseTables:
 
     def brake_invariant(self, p: tuple[int, int], v0: tuple[int, int], v1: tuple[int, int]) -> bool:
         """``T`` at a pair state: relative cell ``p``, velocity cells ``v0``, ``v1``: both
-        agents braking from now on never collide (class docstring)."""
+        agents taking the fallback from now on (braking; without the brake, coasting for
+        :attr:`horizon` steps) never collide (class docstring)."""
         m = self.model
-        t0 = m.brake_tail((v0[0], v0[0]), (v0[1], v0[1]))
-        t1 = m.brake_tail((v1[0], v1[0]), (v1[1], v1[1]))
+        t0 = m.fallback_tail((v0[0], v0[0]), (v0[1], v0[1]), self.horizon)
+        t1 = m.fallback_tail((v1[0], v1[0]), (v1[1], v1[1]), self.horizon)
         if t0 is None or t1 is None:
             return False
         return self._tails_safe((p[0], p[0]), (p[1], p[1]), t0, t1, 0)
@@ -1116,7 +1211,7 @@ class PairwiseTables:
         hit = self._tail_arrays.get(v)
         if hit is None:
             m = self.model
-            tails = [m.brake_tail(*m.vsucc[(v[0], v[1], a)]) for a in self.actions]
+            tails = [m.fallback_tail(*m.vsucc[(v[0], v[1], a)], self.horizon) for a in self.actions]
             has = np.array([t is not None for t in tails])
             length = max([len(t) for t in tails if t is not None] + [1])
             arr = np.zeros((len(tails), length, 4), dtype=np.int64)
@@ -1215,11 +1310,19 @@ class GroupTables(PairConstraintTables):
     ``explicit tables`` of :mod:`mbds_formal.shields.local` (the search over the pairs:
     :class:`~mbds_formal.envs.pairwise.PairConstraintTables`)."""
 
-    def __init__(self, tables: PairwiseTables, size: int) -> None:
+    def __init__(
+        self, tables: PairwiseTables, size: int, plain: PairwiseTables | None = None
+    ) -> None:
         super().__init__(tables.actions, size)
         self.tables = tables
+        self.plain = plain
+        """With the coasting fallback: the tables without the terminal condition, for
+        the pairs that do not satisfy it yet (:meth:`constraints`)."""
         self.k = tables.k
         self.pairs = list(itertools.combinations(range(size), 2))
+        self.fallback: int | None = tables.fallback if tables.terminal else None
+        """The terminal condition's plan (:mod:`mbds_formal.shields.local`): brake, or
+        coast; ``None`` without the terminal condition."""
 
     def constraints(self, t: int, local: tuple) -> Constraints:
         """The pairs' tables at ``local``, time ``t``, leaving out the pairs that allow
@@ -1243,12 +1346,14 @@ class GroupTables(PairConstraintTables):
         for i, n in self.pairs:
             if not near[i, n]:
                 continue
-            ok = tab.pair(
-                j,
-                (ag[n][0] - ag[i][0], ag[n][1] - ag[i][1]),
-                (ag[i][2], ag[i][3]),
-                (ag[n][2], ag[n][3]),
-            )
+            p = (ag[n][0] - ag[i][0], ag[n][1] - ag[i][1])
+            v0, v1 = (ag[i][2], ag[i][3]), (ag[n][2], ag[n][3])
+            if self.plain is not None and not tab.brake_invariant(p, v0, v1):
+                # coasting: a pair the abstraction cannot certify yet (a crowded start)
+                # plays the plain k-step game until it can; certified pairs stay so
+                ok = self.plain.pair(j, p, v0, v1)
+            else:
+                ok = tab.pair(j, p, v0, v1)
             if len(ok) < every:
                 cons[(i, n)] = ok
         return cons
@@ -1263,7 +1368,7 @@ class ParticleLocalizer:
         self.k = k
         self._views: dict[tuple[Group, State], ParticleLocalView] = {}
         self.pairwise = PairwiseTables(self.model, k) if k <= 2 else None
-        self.braking = PairwiseTables(self.model, k, terminal=True) if self.model.brake else None
+        self.braking = PairwiseTables(self.model, k, terminal=True, horizon=base.horizon)
         self._tables: dict[tuple[bool, int], GroupTables] = {}
         self._names: dict[int, tuple[str, ...]] = {}
 
@@ -1273,7 +1378,10 @@ class ParticleLocalizer:
             return None
         hit = self._tables.get((terminal, size))
         if hit is None:
-            hit = self._tables[(terminal, size)] = GroupTables(pair, size)
+            # without the brake the terminal condition (coasting) is one the abstraction
+            # cannot always certify at a start: uncertified pairs play the plain game
+            plain = self.pairwise if terminal and not self.model.brake else None
+            hit = self._tables[(terminal, size)] = GroupTables(pair, size, plain)
         return hit
 
     def view(self, group: Group, state: State) -> ParticleLocalView:

@@ -484,6 +484,7 @@ class ParticleEnv(ParallelEnv):
             clearance=clearance,
             extent=extent,
             brake=brake,
+            horizon=self.max_cycles,
         )
         self.np_random, _ = seeding.np_random(None)
         self.scenario.reset_world(self.world, self.np_random)

@@ -242,13 +242,14 @@ def make_safety(method: str, env: Any, *, k: int = 2, model: Any = None) -> Shie
         from mbds_formal.shields.dynamic import DynamicShielding
 
         attach_model(env, model)
-        return DynamicShielding(env.abstraction, k, duration=1, terminal=False)
+        # the coasting fallback over the model (LearnedCellModel.coast_tail)
+        return DynamicShielding(env.abstraction, k, duration=1, terminal=True)
     if m.safety == "ds":
         from mbds_formal.shields.dynamic import DynamicShielding
 
-        # with the brake, the brake fallback (the terminal condition: never a state with no
-        # safe action; mbds simulate --env's default); without it, the plain k-step game
-        return DynamicShielding(env.abstraction, k, duration=1, terminal=bool(env.brake))
+        # the terminal condition: with the brake, the brake fallback (never a state with no
+        # safe action; mbds simulate --env's default); without it, the coasting fallback
+        return DynamicShielding(env.abstraction, k, duration=1, terminal=True)
     if m.safety == "cbf":
         from mbds_formal.shields.cbf import CBFFilter
 
@@ -322,8 +323,11 @@ def _run_episode(
         executed, replaced = joint, tuple(False for _ in names)
         if shielding is not None:
             t0 = time.perf_counter()
+            fell_back = getattr(shielding, "fallbacks", 0)
             try:
                 executed, replaced = shielding.step(observed(), joint)
+                # a group with no safe joint action took the fallback plan instead
+                stats.shield_failures += getattr(shielding, "fallbacks", 0) > fell_back
             except ShieldError:
                 executed, replaced = joint, tuple(False for _ in names)
                 stats.shield_failures += 1

@@ -60,8 +60,14 @@ from typing import Any
 import numpy as np
 
 from mbds_formal.envs.abstraction import State
-from mbds_formal.envs.particle_abstraction import CellModel, ParticleAbstraction, Range
-from mbds_formal.envs.particles import ParticlePhysics, position_offsets
+from mbds_formal.envs.particle_abstraction import (
+    _COAST_STEPS,
+    DEFAULT_HORIZON,
+    CellModel,
+    ParticleAbstraction,
+    Range,
+)
+from mbds_formal.envs.particles import EPS, ParticlePhysics, position_offsets
 from mbds_formal.errors import ShieldError
 
 __all__ = ["LearnedCellModel", "LearnedAbstraction", "attach_model", "mean_value_boxes"]
@@ -215,27 +221,37 @@ class LearnedCellModel(CellModel):
         )
         self.delta = 0.0  # contact forces are in the calibrated residual
         self.radius = r
+        self._boxes = boxes
         self._build(boxes)
 
     def _bounds(self, boxes: Boxes, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The inflated output bounds of each ``(jx, jy, a)`` of ``keys``: the hull over
         the cell's ``splits x splits`` sub-boxes (one sub-box for an exactly-zero axis)."""
+        j = keys[:, :2].astype(np.float64)
+        base = np.where(j > 0, j - 1, j) * self.hv  # the cell's lower end (0 for j = 0)
+        width = np.where(j == 0, 0.0, self.hv)
+        return self._box_bounds(boxes, base, base + width, keys[:, 2])
+
+    def _box_bounds(
+        self, boxes: Boxes, vlo: np.ndarray, vhi: np.ndarray, acts: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The inflated output bounds over every velocity of each box ``[vlo, vhi]``
+        (``(K, 2)``) with action ``acts`` (``(K,)``): the hull over ``splits x splits``
+        sub-boxes of each."""
         s = self.splits
         frac = np.arange(s + 1, dtype=np.float64) / s
-        lo = np.empty((len(keys), s, s, 2))
-        hi = np.empty((len(keys), s, s, 2))
+        k = len(acts)
+        lo = np.empty((k, s, s, 2))
+        hi = np.empty((k, s, s, 2))
         for axis in (0, 1):
-            j = keys[:, axis].astype(np.float64)
-            base = np.where(j > 0, j - 1, j) * self.hv  # the cell's lower end (0 for j = 0)
-            width = np.where(j == 0, 0.0, self.hv)
-            edges = base[:, None] + width[:, None] * frac[None, :]  # (K, s + 1)
+            edges = vlo[:, axis, None] + (vhi - vlo)[:, axis, None] * frac[None, :]  # (K, s + 1)
             left, right = edges[:, :-1], edges[:, 1:]
             if axis == 0:
                 lo[..., 0], hi[..., 0] = left[:, :, None], right[:, :, None]
             else:
                 lo[..., 1], hi[..., 1] = left[:, None, :], right[:, None, :]
-        acts = np.broadcast_to(keys[:, 2][:, None, None], (len(keys), s, s))
-        flat = len(keys) * s * s
+        acts = np.broadcast_to(np.asarray(acts)[:, None, None], (k, s, s))
+        flat = k * s * s
         plo, phi = np.empty((flat, 4)), np.empty((flat, 4))
         lo2, hi2, a2 = lo.reshape(flat, 2), hi.reshape(flat, 2), acts.reshape(flat)
         step = 1 << 14
@@ -250,9 +266,70 @@ class LearnedCellModel(CellModel):
             plo[i : i + step], phi[i : i + step] = blo, bhi
         if not (np.all(np.isfinite(plo)) and np.all(np.isfinite(phi))):
             raise ShieldError("the model's interval bounds are not finite (a broken model)")
-        plo = plo.reshape(len(keys), s * s, 4).min(axis=1)
-        phi = phi.reshape(len(keys), s * s, 4).max(axis=1)
+        plo = plo.reshape(k, s * s, 4).min(axis=1)
+        phi = phi.reshape(k, s * s, 4).max(axis=1)
         return plo - self.radius, phi + self.radius
+
+    def coast_tail(self, rx: Range, ry: Range, horizon: int) -> list[tuple[Range, Range]] | None:
+        """The coasting fallback's tail (:meth:`CellModel.coast_tail`) from the model: the
+        velocity box is followed through the model's inflated bounds for action 0, the
+        displacement ``Σ v dt`` with it (kinematics), until a box ``B`` is found that
+        the model maps into itself. Every later velocity stays in ``B`` (where the
+        transitions are covered), so the rest of the ``horizon`` steps moves the agent
+        by at most ``(horizon - n) dt B``: unlike the known physics, the model gives no
+        decay to sum, so the horizon (the episode's length) sets the settle box. At each
+        step the box widened by an eighth each way is tried as ``B`` (it holds the box,
+        so every later velocity); the box is followed while it shrinks by 2% a step or
+        more, and the tail settles at the smallest invariant ``B`` seen; ``None`` if none
+        is found in :data:`_COAST_STEPS` steps."""
+        key = (rx, ry, horizon)
+        if key in self._coasts:
+            return self._coasts[key]
+        dt = float(self.physics.dt)
+        lo = np.array([self.velocity_hull(rx)[0], self.velocity_hull(ry)[0]])
+        hi = np.array([self.velocity_hull(rx)[1], self.velocity_hull(ry)[1]])
+        disp = np.zeros((2, 2))  # per axis: lo, hi of the displacement so far
+        entries: list[tuple[Range, Range]] = [((0, 0), (0, 0))]
+        best: tuple[int, np.ndarray, np.ndarray, np.ndarray, int] | None = None
+        zero = np.zeros(1, np.int64)
+        for n in range(_COAST_STEPS):
+            # a candidate invariant box: this step's box widened by an eighth each way
+            w = 0.125 * (hi - lo) + 1e-6
+            clo, chi = lo - w, hi + w
+            slo, shi = self._box_bounds(self._boxes, clo[None], chi[None], zero)
+            if np.all(slo[0, 2:] >= clo) and np.all(shi[0, 2:] <= chi):
+                if best is None or np.max(chi - clo) < np.max(best[2] - best[1]):
+                    best = (n, clo, chi, disp.copy(), len(entries))
+            nlo, nhi = self._box_bounds(self._boxes, lo[None], hi[None], zero)
+            nlo, nhi = nlo[0, 2:], nhi[0, 2:]
+            if best is not None and np.max(nhi - nlo) > 0.98 * np.max(hi - lo):
+                break  # no longer shrinking: the best invariant box will not improve
+            disp = disp + np.stack([lo, hi], axis=1) * dt
+            disp = np.stack(
+                [disp[:, 0] - EPS * np.abs(disp[:, 0]), disp[:, 1] + EPS * np.abs(disp[:, 1])],
+                axis=1,
+            )
+            entries.append(
+                (
+                    position_offsets(1.0, self.hp, (float(disp[0, 0]), float(disp[0, 1]))),
+                    position_offsets(1.0, self.hp, (float(disp[1, 0]), float(disp[1, 1]))),
+                )
+            )
+            lo, hi = nlo, nhi
+        out: list[tuple[Range, Range]] | None = None
+        if best is not None:
+            n, blo, bhi, d, upto = best
+            rest = max(horizon - n, 0) * dt
+            box = []
+            for a in (0, 1):
+                low = float(d[a, 0] + min(0.0, blo[a] * rest))
+                high = float(d[a, 1] + max(0.0, bhi[a] * rest))
+                box.append(
+                    position_offsets(1.0, self.hp, (low - EPS * abs(low), high + EPS * abs(high)))
+                )
+            out = [*entries[:upto], (box[0], box[1])]
+        self._coasts[key] = out
+        return out
 
     def _cells(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Velocity cells (unclipped) of the closed intervals ``[lo, hi]``."""
@@ -334,6 +411,7 @@ class LearnedAbstraction(ParticleAbstraction):
         velocity_resolution: float | None = None,
         clearance: float = 0.01,
         extent: float = 8.0,
+        horizon: int = DEFAULT_HORIZON,
     ) -> None:
         res = _resolution(model)
         hp = float(
@@ -377,6 +455,7 @@ class LearnedAbstraction(ParticleAbstraction):
             extent=extent,
             brake=False,
             model=cells,
+            horizon=horizon,
         )
         self.learned = model
         self.escapes = 0
@@ -422,6 +501,7 @@ def attach_model(env: Any, model: Any) -> LearnedAbstraction:
         base.n_agents,
         clearance=base.model.clearance,
         extent=base.extent,
+        horizon=base.horizon,
     )
     env.abstraction = ab
     return ab

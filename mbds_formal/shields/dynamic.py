@@ -59,6 +59,7 @@ from mbds_formal.shields.local import (
     GroupShield,
     GroupShieldFactory,
     LightShield,
+    NoSafeJointAction,
 )
 from mbds_formal.shields.obligations import (
     CompiledSpec,
@@ -328,6 +329,10 @@ class DynamicShielding(GroupSchemeSnapshots):
         self.shields: dict[Group, tuple[GroupShield, int]] = {}
         self.free: dict[Group, tuple[LightShield, int]] = {}
         self.merges = self.splits = self.recomputes = self.interventions = 0
+        self.fallbacks = 0
+        """Group decisions with no safe joint action, with or without the terminal
+        condition, that executed the tables' fallback plan (every agent of the group
+        braking, or coasting: :mod:`mbds_formal.shields.local`)."""
 
     # ------------------------------------------------------------ observation
     @property
@@ -457,7 +462,14 @@ class DynamicShielding(GroupSchemeSnapshots):
         for g, (gs, t) in self._current():
             prop = tuple(proposed[i] for i in g)
             mine = tuple(state[i] for i in g)
-            for i, a in zip(g, gs.decide(t, mine, prop, self.watch.memory_of(gs)), strict=True):
+            try:
+                chosen = gs.decide(t, mine, prop, self.watch.memory_of(gs))
+            except NoSafeJointAction as e:
+                if e.fallback is None:
+                    raise
+                chosen = e.fallback  # the terminal condition's plan (shields.local)
+                self.fallbacks += 1
+            for i, a in zip(g, chosen, strict=True):
                 out[i] = a
         self.shields = {g: (gs, t + 1) for g, (gs, t) in self.shields.items()}
         self.free = {g: (fs, t + 1) for g, (fs, t) in self.free.items()}

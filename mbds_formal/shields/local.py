@@ -29,6 +29,14 @@ gives the same shield:
   the gridworld's k-step game is its one-step game, since every agent can stay,
   :class:`~mbds_formal.envs.gridworld_local.GridTables`).
 
+A group with no safe joint action. Tables may name a *fallback action* (``fallback``:
+the particle worlds' brake, or coasting without it), the action of the terminal
+condition's plan: every successor the shield allowed satisfies "every agent taking it
+from now on stays safe", so when a group finds no safe joint action, every agent of the
+group taking it is the plan that the last step certified. :meth:`ExplicitGroupShield.decide`
+then raises :class:`NoSafeJointAction` carrying that joint action, and dynamic shielding
+executes it (and counts it) instead of failing.
+
 Nothing here names a concrete abstraction: the gridworld's local views live in
 :mod:`mbds_formal.envs.gridworld_local`, the particle worlds' in
 :mod:`mbds_formal.envs.particle_abstraction`.
@@ -317,6 +325,15 @@ class FreeGroupShield:
         return (frozenset(self.actions),)
 
 
+class NoSafeJointAction(ShieldError):
+    """A group has no safe joint action; ``fallback`` is the joint action of its tables'
+    fallback plan (module docstring), or ``None`` where they have none."""
+
+    def __init__(self, message: str, fallback: JointAction | None = None) -> None:
+        super().__init__(message)
+        self.fallback = fallback
+
+
 class ExplicitTables(Protocol):
     """A group's k-step tables solved by its abstraction (module docstring), at the local
     states of the view (:meth:`~mbds_formal.envs.abstraction.LocalView.to_local`) and
@@ -408,12 +425,17 @@ class ExplicitGroupShield:
         search for :func:`nearest`'s answer).
 
         Raises:
-            ShieldError: the group left the view's ranges, or no joint action is safe.
+            ShieldError: the group left the view's ranges.
+            NoSafeJointAction: no joint action is safe (with the tables' fallback plan).
         """
         local = self._local(t, state)
         out = self.tables.nearest(t, local, tuple(proposal), self.ranks)
         if out is None:
-            raise ShieldError(f"no safe joint action for group {self.group} at step {t}")
+            fb = getattr(self.tables, "fallback", None)
+            raise NoSafeJointAction(
+                f"no safe joint action for group {self.group} at step {t}",
+                None if fb is None else tuple(fb for _ in self.group),
+            )
         return out
 
     def safe_actions(self, t: int, state: State, memory: Memory = ()) -> tuple[frozenset[int], ...]:

@@ -188,7 +188,6 @@ def test_gridworld_scheme_none_is_no_shield(capsys, tmp_path):
         (["--env", "spread", "--scheme", "cbf", "--no-shield"], "give one of them"),
         (["--env", "spread", "--map", "ISR"], "--map is for the gridworld"),
         (["--env", "spread", "--terminal", "--no-terminal"], "give one of them"),
-        (["--env", "spread", "--terminal", "--no-brake"], "it needs the brake"),
         (["builtin", "--no-terminal"], "--no-terminal is for the particle worlds"),
         (["specs/mpe/collision.ltl", "--env", "spread"], "leave out"),
         (["--env", "spread", "--agents", "x"], "invalid int value"),

@@ -1,0 +1,172 @@
+"""The coasting fallback (the particle shields' terminal condition without the brake):
+its tails hold mpe2's own coasting, the learned model's tails hold every covered coast,
+and in closed loop the no-brake shields no longer dead-end.
+
+``T`` without the brake: "if both agents of the pair coast (action 0) from now on, they
+do not collide within the horizon" (:meth:`CellModel.coast_tail`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mbds_formal.envs import spread_v0
+from mbds_formal.envs.particle_abstraction import ParticleAbstraction
+from mbds_formal.envs.particles import ParticlePhysics
+from mbds_formal.marl.particle_loop import make_particle_proposer, particle_loop
+from mbds_formal.shields.dynamic import DynamicShielding
+
+HORIZON = 40
+
+
+def _world():
+    from mpe2.simple_spread.simple_spread import Scenario
+
+    world = Scenario().make_world(2)
+    world.landmarks = []
+    for a in world.agents:
+        a.state.c = np.zeros(world.dim_c)
+        a.action.c = np.zeros(world.dim_c)
+    return world, ParticlePhysics.from_world(world)
+
+
+WORLD, PHYS = _world()
+GLOBAL = ParticleAbstraction(PHYS, 2, extent=16.0, brake=False, horizon=HORIZON)
+M = GLOBAL.model
+
+
+def _inside(offset: tuple[int, int], entry: tuple) -> bool:
+    (xl, xh), (yl, yh) = entry
+    return xl <= offset[0] <= xh and yl <= offset[1] <= yh
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(
+    st.lists(st.floats(-1.9, 1.9), min_size=2, max_size=2),
+    st.lists(st.floats(-1.0, 1.0), min_size=2, max_size=2),
+)
+def test_coast_tails_hold_mpe2s_coasting(vel, pos):
+    """Step the real mpe2 world (contact forces on, the other agent 6 units away) with
+    action 0 for the horizon: every position cell, as an offset from the first one, lies
+    in the tail entry of its step (the last entry for every later step)."""
+    p0 = np.array([[pos[0], pos[1]], [pos[0] + 6.0, pos[1]]])
+    v0 = np.array([vel, [0.0, 0.0]])
+    for i, agent in enumerate(WORLD.agents):
+        agent.state.p_pos = p0[i].copy()
+        agent.state.p_vel = v0[i].copy()
+        agent.action.u = np.zeros(2)
+    start = GLOBAL.abstract((p0, v0))
+    (x0, y0, vx, vy) = start[0]
+    tail = M.coast_tail((vx, vx), (vy, vy), HORIZON)
+    assert tail is not None
+    for n in range(1, HORIZON + 1):
+        WORLD.step()
+        now = GLOBAL.abstract(
+            (
+                np.array([a.state.p_pos for a in WORLD.agents]),
+                np.array([a.state.p_vel for a in WORLD.agents]),
+            )
+        )
+        off = (now[0][0] - x0, now[0][1] - y0)
+        assert _inside(off, tail[min(n, len(tail) - 1)]), (start, n, off, tail)
+
+
+def test_coast_tails_end_and_settle_near_the_start():
+    """Every velocity cell has a tail; from rest the settle box is one cell either way (a
+    position anywhere in its cell, moved by a few 1e-6), and a tail is never longer than
+    the decay needs."""
+    n = M.nv
+    lengths = []
+    for jx in range(-n, n + 1):
+        for jy in range(-n, n + 1):
+            tail = M.coast_tail((jx, jx), (jy, jy), HORIZON)
+            assert tail is not None
+            lengths.append(len(tail))
+    assert M.coast_tail((0, 0), (0, 0), HORIZON)[-1] == ((-1, 1), (-1, 1))
+    assert max(lengths) <= 20
+
+
+class _Oracle:
+    """mpe2's dynamics without contact forces, as interval bounds (a 'world model')."""
+
+    n_actions = 5
+    _dir = np.array([(0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)], dtype=np.float64)
+
+    def __init__(self, physics) -> None:
+        self.p = physics
+
+    def predict_boxes(self, lo: np.ndarray, hi: np.ndarray, a: np.ndarray):
+        p = self.p
+
+        def f(v: np.ndarray) -> np.ndarray:
+            nxt = v * (1 - p.damping) + self._dir[a] * p.accel / p.mass * p.dt
+            return np.concatenate([v * p.dt, nxt], axis=1)
+
+        out_lo, out_hi = f(lo), f(hi)
+        pad = 1e-9 * np.maximum(np.abs(out_lo), np.abs(out_hi)) + 1e-12
+        return out_lo - pad, out_hi + pad
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(
+    st.lists(st.floats(-1.9, 1.9), min_size=2, max_size=2),
+    st.lists(st.floats(0.0, 0.999), min_size=2, max_size=2),
+    st.integers(0, 2**31 - 1),
+)
+def test_learned_coast_tails_hold_every_covered_coast(vel, frac, seed):
+    """With a model whose transitions are covered (the oracle's next velocity moved by
+    anything within the radius, at every step), the learned tail holds the coast."""
+    from mbds_formal.models.abstraction import LearnedCellModel
+
+    radius = np.array([1e-6, 1e-6, 0.01, 0.01])
+    if not hasattr(test_learned_coast_tails_hold_every_covered_coast, "cells"):
+        test_learned_coast_tails_hold_every_covered_coast.cells = LearnedCellModel(  # type: ignore[attr-defined]
+            _Oracle(PHYS).predict_boxes,
+            radius,
+            n_actions=5,
+            physics=PHYS,
+            position_resolution=0.05,
+            velocity_resolution=0.25,
+            clearance=0.01,
+        )
+    cells = test_learned_coast_tails_hold_every_covered_coast.cells  # type: ignore[attr-defined]
+    rng = np.random.default_rng(seed)
+    v = np.array(vel)
+    x = (np.array(frac) + 3.0) * cells.hp  # somewhere inside cell 3
+    jx, jy = cells.velocity_cell(v[0]), cells.velocity_cell(v[1])
+    if max(abs(jx), abs(jy)) > cells.nv:
+        return
+    tail = cells.coast_tail((jx, jx), (jy, jy), 25)
+    assert tail is not None
+    start = np.floor(x / cells.hp)
+    for n in range(1, 26):
+        x = x + v * PHYS.dt
+        v = v * (1 - PHYS.damping) + rng.uniform(-1, 1, 2) * radius[2:] * 0.999
+        off = tuple(int(c) for c in np.floor(x / cells.hp) - start)
+        assert _inside(off, tail[min(n, len(tail) - 1)]), (vel, n, off, tail)
+
+
+def _episodes(n: int, terminal: bool, episodes: int, proposals: str) -> tuple[int, int, int]:
+    failed = collisions = fallbacks = 0
+    for ep in range(episodes):
+        env = spread_v0.parallel_env(N=n, brake=False, max_cycles=50)
+        sh = DynamicShielding(env.abstraction, 2, duration=1, terminal=terminal)
+        run = particle_loop(env, sh, make_particle_proposer(proposals), steps=50, seed=ep)
+        failed += run.error is not None
+        collisions += run.collisions
+        fallbacks += sh.fallbacks
+    return failed, collisions, fallbacks
+
+
+def test_the_coast_fallback_never_dead_ends_where_the_plain_game_does():
+    """N = 8 without the brake, adversarial proposals, 50 steps, seeds 0..5: the plain
+    k = 2 game reaches states with no safe joint action (measured: all 6 episodes); with
+    the coasting fallback no episode stops, groups with no safe joint action coast
+    (counted), and no pair collides by the env's physics."""
+    plain_failed, _, _ = _episodes(8, False, 6, "adversarial")
+    assert plain_failed >= 3
+    failed, collisions, fallbacks = _episodes(8, True, 6, "adversarial")
+    assert (failed, collisions) == (0, 0)
+    assert fallbacks > 0
