@@ -10,8 +10,9 @@ Methods (:data:`DEEP_METHODS`, the paper's Table 1 names plus the controls):
 - ``maddpg+mbds``, ``ddpg+mbds``: model-based dynamic shielding, the paper's third
   experiment: the same dynamic shield over a *learned* abstraction
   (:class:`~mbds_formal.models.abstraction.LearnedAbstraction`: a calibrated world model
-  in place of the known physics, ``model=``), on mpe2 without the brake, the plain
-  k-step game (no brake fallback); same penalty;
+  in place of the known physics, ``model=``), on mpe2 without the brake, with the
+  coasting fallback (:meth:`~mbds_formal.models.abstraction.LearnedCellModel.coast_tail`);
+  same penalty;
 - ``maddpg+cbf``: the decentralized CBF filter
   (:meth:`~mbds_formal.shields.cbf.CBFFilter.for_env`) in the same place, with the same
   penalty for a replaced proposal (so the two differ only in the safety layer);
@@ -38,16 +39,25 @@ Rewards and counts. :class:`EpisodeStats` reports the env's own reward (summed o
 agents and steps), without the penalty or shaping (``penalties`` holds what was
 subtracted); collisions are pairs of agents nearer than the sum of their radii after
 each step, counted by ``env.collisions()`` (the physics, not the shield); interventions
-are replaced agent actions. A shield that finds no safe action (a
-:class:`~mbds_formal.errors.ShieldError`, from abstracting the world or from ``step``)
-does not end training: the proposal is executed in that step and counted in
-``shield_failures``.
+are replaced agent actions. A step in which a group found no safe joint action counts
+in ``shield_failures``: the group took the terminal condition's plan (braking, or
+coasting without the brake; :mod:`mbds_formal.shields.local`), or, where a shield has no
+such plan and raises a :class:`~mbds_formal.errors.ShieldError` (from abstracting the
+world or from ``step``), the proposal was executed in that step. Neither ends training.
 
 Determinism. :func:`train` and :func:`evaluate` run with one torch thread and
 ``torch.use_deterministic_algorithms(True)`` (restored afterwards); the learner is
 seeded with ``seed``, episode ``e`` resets the env with a seed derived from
 ``(seed, e)`` (testing run ``r`` from ``(seed, "test", r)``): the same call gives the
 same numbers on the same machine.
+
+Garbage collection. The shields' tables grow into hundreds of thousands of small
+long-lived objects, which every full collection of Python's cyclic garbage collector
+scans again. Each episode therefore starts with :func:`gc.freeze` (what exists then is
+left out of later collections; it is still freed by reference counting), and the loop
+ends with :func:`gc.unfreeze`. Measured at N = 12 (30 training episodes of
+``maddpg+ds``, two pairs of runs while another job used both cores): about 0.4 ms less
+per step in the shield and about 10% less training time. It changes no number.
 
 Start states. With 12 agents, mpe2's spawn square ``[-1, 1]^2`` rarely gives a start
 state the abstraction calls safe (every pair apart by the collision distance plus the
@@ -60,6 +70,7 @@ Needs ``torch`` (the ``learn`` extra).
 from __future__ import annotations
 
 import contextlib
+import gc
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -288,6 +299,19 @@ def _deterministic_torch() -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
+@contextlib.contextmanager
+def _frozen_gc() -> Iterator[Callable[[], None]]:
+    """A ``freeze()`` for each episode's start, and the frozen objects unfrozen when the
+    loop ends (module docstring). Where the process had frozen objects already (a server
+    that freezes before it forks, say), nothing is frozen or unfrozen here."""
+    ours = gc.get_freeze_count() == 0
+    try:
+        yield gc.freeze if ours else (lambda: None)
+    finally:
+        if ours:
+            gc.unfreeze()
+
+
 def _episode_seed(*key: int) -> int:
     return int(np.random.SeedSequence(list(key)).generate_state(1)[0] >> 1)
 
@@ -433,12 +457,14 @@ def train(
             )
         shielding = make_safety(method, env, k=k, model=model)
         out = []
-        for e in range(int(episodes)):
-            stats = EpisodeStats(episode=e, seed=_episode_seed(int(seed), e))
-            _run_episode(env, learner, m, shielding, stats, learner=learner, penalty=p)
-            out.append(stats)
-            if progress is not None:
-                progress(stats)
+        with _frozen_gc() as freeze:
+            for e in range(int(episodes)):
+                stats = EpisodeStats(episode=e, seed=_episode_seed(int(seed), e))
+                freeze()
+                _run_episode(env, learner, m, shielding, stats, learner=learner, penalty=p)
+                out.append(stats)
+                if progress is not None:
+                    progress(stats)
         if checkpoint is not None:
             learner.save(checkpoint)
     return out
@@ -479,10 +505,12 @@ def evaluate(
     with _deterministic_torch():
         shielding = make_safety(method, env, k=k, model=model)
         out = []
-        for r in range(int(runs)):
-            stats = EpisodeStats(episode=r, seed=_episode_seed(int(seed), _TEST, r))
-            _run_episode(env, learner, m, shielding, stats, learner=None, penalty=p)
-            out.append(stats)
-            if progress is not None:
-                progress(stats)
+        with _frozen_gc() as freeze:
+            for r in range(int(runs)):
+                stats = EpisodeStats(episode=r, seed=_episode_seed(int(seed), _TEST, r))
+                freeze()
+                _run_episode(env, learner, m, shielding, stats, learner=None, penalty=p)
+                out.append(stats)
+                if progress is not None:
+                    progress(stats)
     return out

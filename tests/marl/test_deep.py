@@ -330,6 +330,38 @@ def test_a_shield_without_a_safe_action_does_not_stop_training(monkeypatch):
     assert sum(s.shield_failures for s in stats) == 5
 
 
+def test_the_loops_freeze_the_gc_per_episode_and_unfreeze_it_after():
+    """Each episode starts with ``gc.freeze()``; after training and testing nothing is left
+    frozen; a process that had frozen objects itself keeps them frozen."""
+    import gc
+
+    from mbds_formal.marl import deep_loop
+
+    seen = []
+
+    orig = deep_loop._run_episode
+
+    def spy(*args, **kwargs):
+        seen.append(gc.get_freeze_count())
+        return orig(*args, **kwargs)
+
+    assert gc.get_freeze_count() == 0
+    deep_loop._run_episode = spy
+    try:
+        learner = make_learner("ddpg+ds", "spread", 2, 0, config=tiny("ddpg"))
+        train("ddpg+ds", "spread", 2, 0, 2, learner=learner)
+        evaluate(learner, "ddpg+ds", "spread", 2, 0, runs=1)
+        assert gc.get_freeze_count() == 0
+        assert len(seen) == 3 and all(n > 0 for n in seen)
+        gc.freeze()
+        kept = gc.get_freeze_count()
+        train("ddpg+ds", "spread", 2, 0, 1, learner=learner)
+        assert 0 < gc.get_freeze_count() <= kept  # not unfrozen, nothing more frozen
+    finally:
+        deep_loop._run_episode = orig
+        gc.unfreeze()
+
+
 def test_bad_arguments_are_refused():
     with pytest.raises(ExperimentError, match="unknown deep method"):
         train("qmix+ds", "spread", 4, 0, 1)
