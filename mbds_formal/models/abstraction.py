@@ -285,6 +285,10 @@ class LearnedCellModel(CellModel):
         key = (rx, ry, horizon)
         if key in self._coasts:
             return self._coasts[key]
+        if rx[0] != rx[1] or ry[0] != ry[1]:
+            hull = self._box_tail(rx, ry, horizon)
+            self._coasts[key] = hull
+            return hull
         dt = float(self.physics.dt)
         lo = np.array([self.velocity_hull(rx)[0], self.velocity_hull(ry)[0]])
         hi = np.array([self.velocity_hull(rx)[1], self.velocity_hull(ry)[1]])
@@ -329,6 +333,31 @@ class LearnedCellModel(CellModel):
                 )
             out = [*entries[:upto], (box[0], box[1])]
         self._coasts[key] = out
+        return out
+
+    def _box_tail(self, rx: Range, ry: Range, horizon: int) -> list[tuple[Range, Range]] | None:
+        """The tail of a box of velocity cells: entry by entry, the hull of its cells' own
+        tails (a shorter tail holding its last entry, which holds every later step).
+        Every start velocity lies in one of the cells, so this holds every coast; it is
+        far tighter than following the whole box through the network, whose interval
+        bounds grow on wide boxes (measured: a box of 2 x 3 cells around rest diverged
+        within 12 steps, where each of its cells settles)."""
+        tails = []
+        for jx in range(rx[0], rx[1] + 1):
+            for jy in range(ry[0], ry[1] + 1):
+                t = self.coast_tail((jx, jx), (jy, jy), horizon)
+                if t is None:
+                    return None
+                tails.append(t)
+        out: list[tuple[Range, Range]] = []
+        for n in range(max(len(t) for t in tails)):
+            es = [t[min(n, len(t) - 1)] for t in tails]
+            out.append(
+                (
+                    (min(e[0][0] for e in es), max(e[0][1] for e in es)),
+                    (min(e[1][0] for e in es), max(e[1][1] for e in es)),
+                )
+            )
         return out
 
     def _cells(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

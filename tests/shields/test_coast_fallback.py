@@ -139,13 +139,18 @@ def test_learned_coast_tails_hold_every_covered_coast(vel, frac, seed):
     if max(abs(jx), abs(jy)) > cells.nv:
         return
     tail = cells.coast_tail((jx, jx), (jy, jy), 25)
-    assert tail is not None
+    # a box of cells around it (its tail is the hull of its cells' tails)
+    bx = (max(jx - 1, -cells.nv), jx)
+    by = (jy, min(jy + 1, cells.nv))
+    box = cells.coast_tail(bx, by, 25)
+    assert tail is not None and box is not None
     start = np.floor(x / cells.hp)
     for n in range(1, 26):
         x = x + v * PHYS.dt
         v = v * (1 - PHYS.damping) + rng.uniform(-1, 1, 2) * radius[2:] * 0.999
         off = tuple(int(c) for c in np.floor(x / cells.hp) - start)
         assert _inside(off, tail[min(n, len(tail) - 1)]), (vel, n, off, tail)
+        assert _inside(off, box[min(n, len(box) - 1)]), (vel, n, off, box)
 
 
 def _episodes(n: int, terminal: bool, episodes: int, proposals: str) -> tuple[int, int, int]:
