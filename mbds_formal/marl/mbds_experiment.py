@@ -21,9 +21,10 @@ What runs here (``mbds experiment mbds``):
    (their config names the model file and its weights' SHA-256); ``+safe`` are the
    reward-shaping baselines; ``+ds`` (beyond the paper) shields over the *given*
    abstraction of the same standard MPE, so that DS and MBDS side by side show what
-   the model costs. Without the brake there is no brake fallback: both shields play the
-   plain k-step game, which can reach a state with no safe joint action; the proposal
-   then runs (counted as a shield failure).
+   the model costs. Without the brake both shields end their horizon in the coasting
+   fallback (:meth:`~mbds_formal.envs.particle_abstraction.CellModel.coast_tail`, the
+   learned one's :meth:`~mbds_formal.models.abstraction.LearnedCellModel.coast_tail`);
+   a group with no safe joint action coasts (counted as a shield failure).
 3. **Safety rate**: the fraction of testing steps after which no pair of agents
    touched (the env's physics: :meth:`~mbds_formal.envs.particles.ParticleEnv.collisions`).
    The paper's formula, as printed, counts the steps *with* a collision; its figure
@@ -247,6 +248,10 @@ def _rewards(results: Sequence[MpeRunResult], task: str, n: int, method: str) ->
     return [r.test_reward for r in _groups(results).get((task, n, method), [])]
 
 
+IDENTICAL = "identical in every run"
+"""A safety claim's verdict where both sides have one and the same rate in every run."""
+
+
 def _safety_claim(
     letter: str, what: str, a: list[float], b: list[float], win: str, lose: str
 ) -> Claim | None:
@@ -258,6 +263,8 @@ def _safety_claim(
     p, _t, note = welch(a, b)
     diff = float(np.mean(a) - np.mean(b))
     verdict = note if p is None else ("within noise" if p >= ALPHA else (win if diff > 0 else lose))
+    if p is None and max(a) == min(a) == max(b) == min(b):
+        verdict = IDENTICAL  # the same rate in every run on both sides: nothing to test
     return Claim(letter, what, verdict, p, f"{100 * np.mean(a):.2f}% vs {100 * np.mean(b):.2f}%")
 
 
@@ -478,12 +485,14 @@ def _reading(results: Sequence[MpeRunResult]) -> list[str]:
     }
     rising = all(per_n[a] < per_n[b] for a, b in zip(ns, ns[1:], strict=False))
     cost = [c for c in claims(results) if c.letter == "E" and "safety rate" in c.what]
-    same = [c for c in cost if c.verdict == "within noise"]
+    same = [c for c in cost if c.verdict in ("within noise", IDENTICAL)]
     out = [
-        "How to read the shields' rows. Without the brake the dynamic shields play the "
-        "plain k-step game (no terminal condition), which can steer into a state where "
-        "some group has no safe joint action; the proposal then runs, and that step is a "
-        "*shield failure*. Per testing step, failures range from "
+        "How to read the shields' rows. Without the brake the dynamic shields end their "
+        "horizon in the coasting fallback (`docs/particles.md`): pairs that satisfy "
+        '"coasting from here does not collide" keep it, the others play the plain k-step '
+        "game, and a group with no safe joint action coasts, every agent taking action 0; "
+        "that step is a *shield failure* (the group's proposal did not run). Per testing "
+        "step, failures range from "
         f"{best['failures_per_step']:.3f} ({best['task']} N={best['agents']} {best['method']}) "
         f"to {worst['failures_per_step']:.3f} ({worst['task']} N={worst['agents']} "
         f"{worst['method']}); their mean over the shielded rows is "
@@ -496,8 +505,8 @@ def _reading(results: Sequence[MpeRunResult]) -> list[str]:
             out += [
                 "What the model costs: the given abstraction's shield (`+ds`, no model "
                 "error) and the learned one's (`+mbds`) have safety rates within noise of "
-                f"each other in all {len(cost)} settings (claims E): this experiment "
-                "measures no cost of the model; it cannot exclude a small one "
+                f"each other, or identical, in all {len(cost)} settings (claims E): this "
+                "experiment measures no cost of the model; it cannot exclude a small one "
                 f"({min(r['seeds'] for r in shielded)} seeds per setting).",
                 "",
             ]
@@ -505,9 +514,11 @@ def _reading(results: Sequence[MpeRunResult]) -> list[str]:
             diff = ", ".join(f"{c.what} ({c.verdict})" for c in cost if c not in same)
             out += [f"What the model costs: the safety rates differ in {diff}.", ""]
     out += [
-        "With the brake, the brake fallback removes the failures (`docs/particles.md`); "
-        "the learned abstraction cannot use it (a brake stops an agent exactly, which an "
-        "inflated learned box never does).",
+        "With the brake, the brake fallback removes the failures (`docs/particles.md`): "
+        "braking to rest is exactly invariant, coasting in the cells is not (a velocity "
+        "cell near rest holds speeds up to its width); the learned abstraction cannot use "
+        "the brake (a brake stops an agent exactly, which an inflated learned box never "
+        "does).",
         "",
     ]
     return out
@@ -576,8 +587,10 @@ def mbds_doc(
         "rewards are not comparable in absolute terms, only between methods here.",
         "- A safety rate above 99% with few seeds has a wide interval; a run's testing "
         "steps are not independent (they share an episode and a policy).",
-        "- Without the brake the shields play the plain k-step game, which can reach a state "
-        "with no safe joint action (counted as shield failures above); the learned "
+        "- Without the brake a group with no safe joint action coasts (counted as shield "
+        "failures above): safe where the last step certified the group, not otherwise "
+        "(a crowded start); a high safety rate with many failures says that agents "
+        "coasted, not that they moved safely (see the rewards); the learned "
         "abstraction's guarantee also holds only for covered transitions (`docs/models.md`).",
         "",
     ]
