@@ -1116,7 +1116,8 @@ class PairwiseTables:
 
     def extent(self, j: int, v: tuple[int, int]) -> tuple[int, int, int, int] | None:
         """Where an agent in velocity cells ``v`` can be, as cell offsets ``xlo, xhi, ylo,
-        yhi`` from its cell, for :meth:`unconstrained`: with the terminal condition, its
+        yhi`` from its cell, for :meth:`GroupTables.constraints`' quick test (two agents
+        whose extents cannot touch constrain nothing): with the terminal condition, its
         :meth:`CellModel.stop_box` (now, one step on with any action, then braking to
         rest; ``None`` where a tail does not come to rest); without it, its
         :meth:`CellModel.reach` within ``j`` steps (memoised)."""
@@ -1128,23 +1129,6 @@ class PairwiseTables:
         out = None if box is None else (box[0][0], box[0][1], box[1][0], box[1][1])
         self._extents[key] = out
         return out
-
-    def unconstrained(
-        self, j: int, p: tuple[int, int], v0: tuple[int, int], v1: tuple[int, int]
-    ) -> bool:
-        """A quick sufficient test that :meth:`pair` allows every ``(a, b)``: the relative
-        box of everywhere the two agents can be (``p`` plus the second agent's
-        :meth:`extent` minus the first's) is safe. With the terminal condition that box
-        holds every box :meth:`_brake_safe` checks; without it, it holds ``p``, ``B`` and
-        ``B + Δ(V)``. (Tested: wherever it says so, :meth:`pair` allows every
-        ``(a, b)``.)"""
-        b0, b1 = self.extent(j, v0), self.extent(j, v1)
-        if b0 is None or b1 is None:
-            return False
-        return self._box_safe(
-            (p[0] + b1[0] - b0[1], p[0] + b1[1] - b0[0]),
-            (p[1] + b1[2] - b0[3], p[1] + b1[3] - b0[2]),
-        )
 
     def pair(self, j: int, p: tuple[int, int], v0: tuple[int, int], v1: tuple[int, int]):  # noqa: ANN201
         """The safe ``(a, b)`` of a pair at relative cell ``p`` with velocity cells
@@ -1327,8 +1311,11 @@ class GroupTables(PairConstraintTables):
     def constraints(self, t: int, local: tuple) -> Constraints:
         """The pairs' tables at ``local``, time ``t``, leaving out the pairs that allow
         every joint action (they constrain nothing). Pairs whose :meth:`PairwiseTables.
-        extent` boxes cannot touch are left out at once, all pairs together (the test of
-        :meth:`PairwiseTables.unconstrained`, on arrays); the rest are looked up."""
+        extent` boxes cannot touch are left out at once, all pairs together on arrays
+        (``touching``): their relative box of everywhere the two can be is safe, and it
+        holds every box :meth:`PairwiseTables.pair` checks (with the terminal condition,
+        every box :meth:`PairwiseTables._brake_safe` checks; without it, ``p``, ``B`` and
+        ``B + Δ(V)``; tested); the rest are looked up."""
         j = self.k - t
         tab = self.tables
         ag = [local[4 * i : 4 * i + 4] for i in range(self.size)]

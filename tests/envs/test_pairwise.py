@@ -112,6 +112,18 @@ ENV = spread_v0.parallel_env(N=2)
 MODEL = ENV.abstraction.model
 
 
+def _unconstrained(tab: PairwiseTables, j: int, p: tuple, v0: tuple, v1: tuple) -> bool:
+    """The group tables' quick test for one pair: the relative box of the two agents'
+    :meth:`PairwiseTables.extent` boxes is safe."""
+    b0, b1 = tab.extent(j, v0), tab.extent(j, v1)
+    if b0 is None or b1 is None:
+        return False
+    return tab._box_safe(
+        (p[0] + b1[0] - b0[1], p[0] + b1[1] - b0[0]),
+        (p[1] + b1[2] - b0[3], p[1] + b1[3] - b0[2]),
+    )
+
+
 @settings(max_examples=400, deadline=None)
 @given(
     st.booleans(),
@@ -124,7 +136,7 @@ def test_unconstrained_pairs_allow_every_joint_action(terminal, j, p, v0, v1) ->
     """Wherever the quick test says a pair constrains nothing, its table allows all 36
     ``(a, b)`` (the group tables drop such pairs without computing them)."""
     tab = PairwiseTables(MODEL, 2, terminal=terminal)
-    if tab.unconstrained(j, p, v0, v1):
+    if _unconstrained(tab, j, p, v0, v1):
         assert len(tab.pair(j, p, v0, v1)) == len(ACTIONS) ** 2
 
 
@@ -132,8 +144,8 @@ def test_the_quick_test_fires() -> None:
     """The quick test is not vacuous: far pairs pass it, touching pairs do not."""
     for terminal in (False, True):
         tab = PairwiseTables(MODEL, 2, terminal=terminal)
-        assert tab.unconstrained(2, (14, 14), (0, 0), (0, 0))
-        assert not tab.unconstrained(2, (0, 1), (0, 0), (0, 0))
+        assert _unconstrained(tab, 2, (14, 14), (0, 0), (0, 0))
+        assert not _unconstrained(tab, 2, (0, 1), (0, 0), (0, 0))
 
 
 @settings(max_examples=150, deadline=None)
