@@ -45,8 +45,8 @@ abstraction's whole frame: measured feasible for 2 agents only, refused beyond),
 ``cbf`` (the decentralized CBF filter, :class:`mbds_formal.shields.cbf.CBFFilter`),
 ``none`` (unshielded, as ``--no-shield``); ``factored`` is refused (it needs a
 bounded map partitioned in advance). ``--terminal`` is the default on a particle
-world: every dynamic group shield ends its horizon in the *fallback*, with the brake
-the brake fallback (every pair of agents can still brake to rest without colliding,
+world: every dynamic group shield ends its horizon in the *fallback*. With the brake
+that is the brake fallback (every pair of agents can still brake to rest without colliding,
 :class:`~mbds_formal.envs.particle_abstraction.PairwiseTables`), so it never steers
 into a state with no safe action; with ``--no-brake`` the coasting fallback (every pair
 coasting from there does not collide within the run; a group with no joint action

@@ -33,7 +33,9 @@ A group with no safe joint action. Tables may name a *fallback action* (``fallba
 the particle worlds' brake, or coasting without it), the action of the terminal
 condition's plan: every successor the shield allowed satisfies "every agent taking it
 from now on stays safe", so when a group finds no safe joint action, every agent of the
-group taking it is the plan that the last step certified. :meth:`ExplicitGroupShield.decide`
+group taking it is the plan that the last step certified (where it did: without the
+brake, pairs the abstraction cannot certify yet play the plain game, and for them the
+plan is only the best the shield has, ``docs/particles.md``). :meth:`ExplicitGroupShield.decide`
 then raises :class:`NoSafeJointAction` carrying that joint action, and dynamic shielding
 executes it (and counts it) instead of failing.
 
