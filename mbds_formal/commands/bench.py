@@ -113,6 +113,24 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "collisions (env physics), no-safe-action and stuck counts. Agents spawn "
         "sparse. About 4 minutes with the defaults; raise --episodes for more agent-steps.",
     )
+    pc = bsub.add_parser(
+        "coast",
+        help="particle worlds without the brake: the coasting fallback, before and after",
+        description="Dynamic shielding with the coasting fallback on spread_v0 without the "
+        "brake, N = 4, 6, 8: uniform velocity cells and safe starts (before), cells halving "
+        "toward rest, and savable starts (the default), and the plain game beside it: "
+        "episodes that coasted, collisions (env physics), ms per step. About 3 minutes.",
+    )
+    pc.add_argument("--agents", default="4,6,8", metavar="N,N,...", help="comma-separated N")
+    pc.add_argument("--episodes", type=positive_int, default=10, help="episodes per row")
+    pc.add_argument("--seed", type=nonnegative_int, default=0, help="first episode's seed")
+    pc.add_argument(
+        "--model",
+        metavar="FILE",
+        help="also shield over this world model's learned abstraction (mbds model train, "
+        "spread without the brake)",
+    )
+    pc.add_argument("--write", metavar="FILE", help="replace the coasting section of FILE")
     pn = bsub.add_parser(
         "learn",
         help="does MADDPG learn? spread N=3 (standard task) against a uniform random policy",
@@ -351,6 +369,38 @@ def _mpe(args: argparse.Namespace) -> int:
     return 0
 
 
+def _coast(args: argparse.Namespace) -> int:
+    from mbds_formal.bench import coast as bc
+
+    bar = _Progress("coast")
+
+    def on_row(row: object, done: int, n: int) -> None:
+        r: Any = row
+        bar.show(done, n, f"{r.config} {r.scheme} {r.proposals} N={r.n}")
+
+    lm = None
+    if args.model:
+        from mbds_formal.models.files import load_model
+
+        lm = load_model(args.model)
+    t0 = time.perf_counter()
+    rows = bc.run_coast_bench(
+        _ints(args.agents),
+        episodes=args.episodes,
+        seed=args.seed,
+        on_row=on_row,
+        model=lm,
+        model_name=Path(args.model).name if args.model else "model",
+    )
+    report = bc.format_markdown(
+        rows, episodes=args.episodes, seconds=time.perf_counter() - t0, model=args.model or ""
+    )
+    print(report)
+    if args.write:
+        replace_section(args.write, "Coasting fallback (particle worlds without the brake)", report)
+    return 0
+
+
 def _learn(args: argparse.Namespace) -> int:
     try:
         import torch  # noqa: F401
@@ -399,6 +449,8 @@ def run(args: argparse.Namespace) -> int:
         return _gr1(args)
     if args.bench == "mpe":
         return _mpe(args)
+    if args.bench == "coast":
+        return _coast(args)
     if args.bench == "shields":
         return _shields(args)
     from mbds_formal.bench import ltl as bl

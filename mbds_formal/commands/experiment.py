@@ -22,10 +22,12 @@ ETA appears once each method has finished a run.
 
 ``mbds``: the paper's third experiment (:mod:`mbds_formal.marl.mbds_experiment`):
 standard MPE without the brake; a world model per task is collected (``--transitions``
-random-action transitions at ``--model-agents`` agents), trained and calibrated at
-``--delta`` into ``OUTPUT/models/`` (or given with ``--model TASK=FILE``), and the
+random-action transitions at ``--model-agents`` agents, default the largest N),
+trained and calibrated at ``--delta`` (``--confidence``: training-conditionally) into
+``OUTPUT/models/`` (or given with ``--model TASK=FILE``), and the
 ``+mbds`` methods shield over its learned abstraction, beside ``+safe`` and the
-given-abstraction ``+ds``; reports the testing safety rate and reward (default agents
+given-abstraction ``+ds``; measures each model's coverage on fresh rollouts at every N
+(``--coverage-transitions``); reports the testing safety rate and reward (default agents
 4,6,8, methods maddpg+mbds,ddpg+mbds,maddpg+safe,ddpg+safe,maddpg+ds), the claims and
 ``safety.png``. The run options are ``mpe``'s.
 
@@ -159,14 +161,29 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--model-agents",
         type=positive_int,
-        default=4,
-        help="mbds: agents in the rollouts a world model is collected from (default 4)",
+        default=None,
+        help="mbds: agents in the rollouts a world model is collected from (default: the "
+        "largest N of --agents, the densest; a model collected at N = 4 is not covered at 8)",
     )
     p.add_argument(
         "--delta",
         type=float,
         default=0.01,
         help="mbds: the world models' calibration level (coverage 1 - delta per transition)",
+    )
+    p.add_argument(
+        "--confidence",
+        type=float,
+        default=None,
+        help="mbds: calibrate the world models training-conditionally at this confidence "
+        "(default: marginally; docs/models.md)",
+    )
+    p.add_argument(
+        "--coverage-transitions",
+        type=int,
+        default=100_000,
+        help="mbds: fresh random-action transitions each world model's coverage is measured "
+        "on, at every N of --agents (0: not measured)",
     )
     p.add_argument(
         "--executor",
@@ -331,8 +348,10 @@ def _run_mpe(args: argparse.Namespace) -> int:
         for flag, given in (
             ("--model", bool(args.model)),
             ("--transitions", args.transitions != 300_000),
-            ("--model-agents", args.model_agents != 4),
+            ("--model-agents", args.model_agents is not None),
             ("--delta", args.delta != 0.01),
+            ("--confidence", args.confidence is not None),
+            ("--coverage-transitions", args.coverage_transitions != 100_000),
         ):
             if given:
                 raise ExperimentError(f"{flag} is for mbds experiment mbds (the world models)")
@@ -342,6 +361,12 @@ def _run_mpe(args: argparse.Namespace) -> int:
         )
     elif not 0.0 < args.delta < 1.0:
         raise ExperimentError(f"--delta {args.delta}: the calibration level must be in (0, 1)")
+    elif args.confidence is not None and not 0.0 < args.confidence < 1.0:
+        raise ExperimentError(f"--confidence {args.confidence}: a probability in (0, 1)")
+    elif args.coverage_transitions < 0:
+        raise ExperimentError(
+            f"--coverage-transitions {args.coverage_transitions}: a number >= 0 (0: none)"
+        )
     from mbds_formal.marl.mbds_experiment import MBDS_METHODS
     from mbds_formal.marl.mpe_experiment import (
         MPE_METHODS,
@@ -385,8 +410,12 @@ def _run_mpe(args: argparse.Namespace) -> int:
     check_folder(out)
     models: dict[str, tuple[str, str]] = {}
     made: list[dict[str, object]] = []
+    checks: list[dict[str, object]] = []
+    if mbds and args.model_agents is None:
+        args.model_agents = max(agents)
     if mbds and any(m.endswith("+mbds") for m in methods):
         models, made = _world_models(args, tasks, given_models, out)
+        checks = _coverage_checks(args, models, agents)
     configs = [
         MpeRunConfig(
             task=task,
@@ -422,6 +451,7 @@ def _run_mpe(args: argparse.Namespace) -> int:
         meta["models"] = made or [
             {"task": t, "file": f, "weights_sha256": h} for t, (f, h) in models.items()
         ]
+        meta["coverage"] = checks
     if hasattr(os, "getloadavg"):
         meta["load_start"] = os.getloadavg()[0]
     t0 = time.perf_counter()
@@ -499,6 +529,7 @@ def _world_models(
                 transitions=args.transitions,
                 seed=0,
                 delta=args.delta,
+                confidence=args.confidence,
                 progress=not args.quiet,
                 log=lambda line: print(f"mbds: {line}", file=sys.stderr),
             )
@@ -509,6 +540,30 @@ def _world_models(
         check_compatible(load_model(file), task=task, brake=False, physics=physics)
         models[task] = (file, weights_sha256(file))
     return models, made
+
+
+def _coverage_checks(
+    args: argparse.Namespace, models: dict[str, tuple[str, str]], agents: list[int]
+) -> list[dict[str, object]]:
+    """Each world model's coverage on fresh rollouts at every N of the sweep
+    (:func:`mbds_formal.models.check.coverage`), as JSON records for ``meta``."""
+    from mbds_formal.models.check import coverage
+    from mbds_formal.models.files import load_model
+
+    out: list[dict[str, object]] = []
+    if args.coverage_transitions == 0:
+        return out
+    for task, (file, _sha) in models.items():
+        lm = load_model(file)
+        for n in agents:
+            c = coverage(lm, task, n, args.coverage_transitions, progress=not args.quiet)
+            print(
+                f"mbds: {task} model at N={n}: coverage {c.rate:.4f} of {c.n} contact-free "
+                f"fresh transitions (violation rate {c.violation_rate:.4f}, delta {c.delta:g})",
+                file=sys.stderr,
+            )
+            out.append(c.to_json())
+    return out
 
 
 def _argv(args: argparse.Namespace) -> list[str]:
@@ -537,6 +592,10 @@ def _argv(args: argparse.Namespace) -> list[str]:
     if args.task == "mbds":
         out += ["--transitions", str(args.transitions), "--model-agents", str(args.model_agents)]
         out += ["--delta", f"{args.delta:g}"]
+        if args.confidence is not None:
+            out += ["--confidence", f"{args.confidence:g}"]
+        if args.coverage_transitions != 100_000:
+            out += ["--coverage-transitions", str(args.coverage_transitions)]
         for m in args.model:
             out += ["--model", m]
     if args.resume:

@@ -39,6 +39,18 @@ def _unit_interval(text: str) -> float:
     return v
 
 
+def _confidence(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < v < 1.0:
+        raise argparse.ArgumentTypeError(
+            f"{text} is not in (0, 1): the confidence is a probability (e.g. 0.95)"
+        )
+    return v
+
+
 def _hidden(text: str) -> tuple[int, ...]:
     try:
         widths = tuple(int(x) for x in text.split(","))
@@ -104,6 +116,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     pt.add_argument("data", help="a data set written by mbds model collect")
     pt.add_argument("-o", "--output", required=True, metavar="FILE", help="model file (.pt)")
     pt.add_argument("--delta", type=_unit_interval, default=0.01, help="miscoverage level")
+    pt.add_argument(
+        "--confidence",
+        type=_confidence,
+        default=None,
+        help="calibrate training-conditionally: with this probability over the calibration "
+        "draw, the model's own coverage is at least 1 - delta (default: marginal, the "
+        "coverage averaged over calibration draws)",
+    )
     pt.add_argument("--hidden", type=_hidden, default=(32, 64, 32), help="hidden widths")
     pt.add_argument("--epochs", type=positive_int, default=40, help="epochs at most")
     pt.add_argument("--patience", type=positive_int, default=5, help="early-stopping patience")
@@ -200,6 +220,7 @@ def _train(args: argparse.Namespace) -> int:
         data,
         config,
         delta=args.delta,
+        confidence=args.confidence,
         min_gap=args.min_gap,
         resolution={
             "position_resolution": args.position_resolution,
@@ -217,68 +238,50 @@ def _train(args: argparse.Namespace) -> int:
     )
     print(f"validation RMSE: {rmse}")
     print(
-        f"calibration: delta {cal.delta:g} on {cal.n_calibration} transitions"
+        f"calibration: delta {cal.delta:g}"
+        f"{'' if cal.confidence is None else f' at confidence {cal.confidence:g}'}"
+        f" on {cal.n_calibration} transitions"
         f"{'' if cal.min_gap is None else f' with gap >= {cal.min_gap:g}'}; radius: {radius}"
     )
     return 0
 
 
 def _check(args: argparse.Namespace) -> int:
-    from scipy.stats import binomtest
-
-    from mbds_formal.models.collect import collect, make_env
-    from mbds_formal.models.files import check_compatible, load_model
+    from mbds_formal.models.check import coverage
+    from mbds_formal.models.files import load_model
 
     lm = load_model(args.model)
     brake = not args.no_brake
-    env = make_env(args.env, args.agents, brake=brake, episode_steps=args.episode_steps)
-    check_compatible(lm, task=args.env, brake=brake, physics=env.physics)
-    data_seed = lm.meta.get("data_seed")
-    seed = args.seed
-    if seed is None:
-        seed = (int(data_seed) + 1) if isinstance(data_seed, int) else 1
-    elif seed == data_seed:
-        raise ModelError(
-            f"seed {seed} is the seed the training data were collected with: its rollouts "
-            "are not fresh; give another --seed"
-        )
-    data = collect(
+    cal = lm.calibration
+    c = coverage(
+        lm,
         args.env,
         args.agents,
         args.transitions,
+        seed=args.seed,
         brake=brake,
-        seed=seed,
         episode_steps=args.episode_steps,
         progress=not args.quiet,
     )
-    cal = lm.calibration
-    pred = lm.model.predict(data.v, data.a)
-    ok = cal.covered(pred, data.targets)
     population = "all transitions"
     if cal.min_gap is not None:
-        keep = data.gap >= cal.min_gap
-        population = f"transitions with gap >= {cal.min_gap:g} ({int(keep.sum())} of {len(ok)})"
-        print(f"coverage of all {len(ok)} transitions: {ok.mean():.4f}")
-        ok = ok[keep]
-    n, k = len(ok), int(ok.sum())
-    if n == 0:
-        raise ModelError("no fresh transition is in the calibrated population: roll out more")
-    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="exact")
+        population = f"transitions with gap >= {cal.min_gap:g} ({c.n} of {c.transitions})"
+        print(f"coverage of all {c.transitions} transitions: {c.covered_all / c.transitions:.4f}")
     level = cal.level
     print(
         f"{args.model}: {lm.meta.get('task')} {'with' if brake else 'without'} the brake, "
-        f"trained on N = {lm.meta.get('agents')}; checked on N = {args.agents}, seed {seed}"
+        f"trained on N = {lm.meta.get('agents')}; checked on N = {args.agents}, seed {c.seed}"
     )
     print(f"population: {population}")
     print(
-        f"coverage: {k / n:.4f} ({k}/{n}) vs stated {level:.4f} (delta {cal.delta:g}); "
-        f"95% Clopper-Pearson interval [{ci.low:.4f}, {ci.high:.4f}]"
+        f"coverage: {c.rate:.4f} ({c.k}/{c.n}) vs stated {level:.4f} (delta {cal.delta:g}); "
+        f"95% Clopper-Pearson interval [{c.ci_low:.4f}, {c.ci_high:.4f}]"
     )
-    print(f"per-transition violation rate: {1 - k / n:.4f} (delta {cal.delta:g})")
-    if ci.high < level:
-        print(f"FAIL: coverage is significantly below {level:.4f} (upper bound {ci.high:.4f})")
+    print(f"per-transition violation rate: {c.violation_rate:.4f} (delta {cal.delta:g})")
+    if not c.passed:
+        print(f"FAIL: coverage is significantly below {level:.4f} (upper bound {c.ci_high:.4f})")
         return 1
-    print(f"PASS: coverage is not significantly below {level:.4f} (upper bound {ci.high:.4f})")
+    print(f"PASS: coverage is not significantly below {level:.4f} (upper bound {c.ci_high:.4f})")
     return 0
 
 

@@ -3,8 +3,11 @@
 States. Agent ``i`` has four state variables: its position cell ``x{i}``, ``y{i}``
 (``floor(x / h_p)``, cells of side ``h_p`` = ``position_resolution`` world units)
 and its velocity cell ``vx{i}``, ``vy{i}`` per axis: cell ``0`` is *exactly* zero,
-cell ``j > 0`` is ``((j-1) h_v, j h_v]``, cell ``-j`` its mirror
-(``h_v`` = ``velocity_resolution``). Actions ``act{i}``: mpe2's 0 stay, 1 left,
+cell ``j > 0`` is ``(e(j-1), e(j)]``, cell ``-j`` its mirror, with edges ``e(j) =
+(j - m + 1) h_v`` above ``h_v`` (``h_v`` = ``velocity_resolution``) and ``m`` cells
+halving toward rest in ``(0, h_v]``, ``e(j) = h_v 2^(j - m)`` (``m`` =
+``rest_cells``: 1, i.e. uniform cells, with the brake; 6 without it, where the
+coasting fallback has to see a speed decay near rest). Actions ``act{i}``: mpe2's 0 stay, 1 left,
 2 right, 3 down, 4 up, and 5 brake (with ``brake=True``).
 
 Successors (:func:`~mbds_formal.envs.particles.velocity_successor`,
@@ -92,6 +95,8 @@ __all__ = [
     "PairwiseTables",
     "GroupTables",
     "CellModel",
+    "rest_cells_for",
+    "REST_CELLS_WITHOUT_BRAKE",
 ]
 
 Range = tuple[int, int]
@@ -106,6 +111,39 @@ _COAST_STEPS = 64
 its settle box (:meth:`CellModel.coast_tail`)."""
 DEFAULT_HORIZON = 1000
 """Steps a coast tail covers unless told (the envs pass their episode length)."""
+REST_CELLS_WITHOUT_BRAKE = 6
+"""Velocity cells per sign in ``(0, h_v]`` without the brake (cells halving toward rest:
+the smallest is ``(0, h_v / 32]``); see :func:`rest_cells_for`."""
+_MAX_REST_CELLS = 30
+
+
+def rest_cells_for(brake: bool, rest_cells: int | None = None) -> int:
+    """How many velocity cells per sign cover ``(0, h_v]``: ``rest_cells`` if given, else 1
+    with the brake (uniform cells) and :data:`REST_CELLS_WITHOUT_BRAKE` without it.
+
+    Why the default differs: the brake stops an agent exactly, so its fallback never
+    needs to see a speed decay inside the first cell; coasting only decays, and with one
+    cell ``(0, h_v]`` an agent that is all but at rest (its speed the contact forces'
+    1e-6) looks as fast as ``h_v`` for ever, a drift of ``h_v dt / damping`` (two
+    position cells at the defaults). Cells halving toward rest let the coasting fallback
+    see the decay.
+
+    Raises:
+        ShieldError: ``rest_cells`` not an integer in ``1..30``.
+    """
+    if rest_cells is None:
+        return 1 if brake else REST_CELLS_WITHOUT_BRAKE
+    if (
+        isinstance(rest_cells, bool)
+        or not isinstance(rest_cells, int)
+        or not 1 <= rest_cells <= _MAX_REST_CELLS
+    ):
+        raise ShieldError(
+            f"rest_cells must be an integer in 1..{_MAX_REST_CELLS}, not {rest_cells!r}"
+        )
+    return rest_cells
+
+
 _MEMORY_BY_SIZE = (8 << 20, 32 << 20, 64 << 20, 128 << 20, 256 << 20)
 
 
@@ -148,6 +186,7 @@ class CellModel:
         velocity_resolution: float,
         clearance: float,
         brake: bool,
+        rest_cells: int | None = None,
     ) -> None:
         self._geometry(
             physics,
@@ -155,10 +194,11 @@ class CellModel:
             velocity_resolution=velocity_resolution,
             clearance=clearance,
             brake=brake,
+            rest_cells=rest_cells,
         )
         self.delta = physics.disturbance(self.clearance)
         vcap = physics.terminal_speed(self.clearance)
-        self.nv = max(1, math.ceil((vcap + 1e-6) / self.hv))
+        self.nv = max(self.rest_cells, self.velocity_cell(vcap + 1e-6))
         if self.nv > _MAX_CELLS:
             raise ShieldError(
                 f"velocity_resolution {self.hv} needs {self.nv} cells per sign for speeds up "
@@ -186,11 +226,14 @@ class CellModel:
         velocity_resolution: float,
         clearance: float,
         brake: bool,
+        rest_cells: int | None = None,
     ) -> None:
         """What does not depend on the dynamics: the cells, the collision staircase, the
         actions, the caches (a subclass with other dynamics, such as the learned cell model
         of :mod:`mbds_formal.models.abstraction`, calls this and fills ``nv``, ``offsets``
-        and ``vsucc`` itself)."""
+        and ``vsucc`` itself). ``rest_cells``: :func:`rest_cells_for` (``None``: its
+        default for ``brake``)."""
+        self.rest_cells = rest_cells_for(brake, rest_cells)
         for name, v in (
             ("position_resolution", position_resolution),
             ("velocity_resolution", velocity_resolution),
@@ -228,20 +271,60 @@ class CellModel:
         self._coasts: dict[tuple[Range, Range, int], list[tuple[Range, Range]] | None] = {}
 
     # ------------------------------------------------------------ cells
+    def velocity_edge(self, j: int) -> float:
+        """The upper end of velocity cell ``j >= 0`` (0 for the zero cell): with
+        ``m`` = :attr:`rest_cells`, ``h_v 2^(j - m)`` for ``j <= m`` (halving toward
+        rest, exact in floating point), ``(j - m + 1) h_v`` above."""
+        m, j = self.rest_cells, int(j)
+        if j <= 0:
+            return 0.0
+        if j <= m:
+            return math.ldexp(self.hv, j - m)
+        return (j - m + 1) * self.hv
+
     def velocity_interval(self, j: int) -> tuple[float, float] | None:
         """The closed hull of velocity cell ``j`` (``None``: exactly 0)."""
         if j == 0:
             return None
         if j > 0:
-            return ((j - 1) * self.hv, j * self.hv)
-        return (j * self.hv, (j + 1) * self.hv)
+            return (self.velocity_edge(j - 1), self.velocity_edge(j))
+        return (-self.velocity_edge(-j), -self.velocity_edge(-j - 1))
 
     def velocity_cell(self, v: float) -> int:
-        """The velocity cell of ``v`` (unclipped)."""
+        """The velocity cell of ``v`` (unclipped): the ``j`` with ``|v|`` in
+        ``(edge(j - 1), edge(j)]``, signed like ``v``."""
         if v == 0:
             return 0
-        j = math.ceil(abs(v) / self.hv)
+        a, m = abs(v), self.rest_cells
+        if a > self.hv:
+            j = m - 1 + math.ceil(a / self.hv)
+        else:
+            j = 1
+            while j < m and a > math.ldexp(self.hv, j - m):
+                j += 1
         return j if v > 0 else -j
+
+    def velocity_edges(self, j: np.ndarray) -> np.ndarray:
+        """:meth:`velocity_edge` of every entry of ``j`` (integers >= 0), as floats."""
+        j = np.asarray(j, dtype=np.int64)
+        m = self.rest_cells
+        fine = np.ldexp(self.hv, np.minimum(j, m) - m)
+        return np.where(j <= 0, 0.0, np.where(j <= m, fine, (j - m + 1) * self.hv))
+
+    def velocity_cells_of(self, v: np.ndarray) -> np.ndarray:
+        """:meth:`velocity_cell` of every entry of ``v`` (unclipped), as integers."""
+        v = np.asarray(v, dtype=np.float64)
+        a, m = np.abs(v), self.rest_cells
+        coarse = m - 1 + np.ceil(a / self.hv)
+        fine = np.ones_like(a)
+        for i in range(1, m):
+            fine += a > math.ldexp(self.hv, i - m)
+        j = np.where(a > self.hv, coarse, fine).astype(np.int64)
+        return np.where(v > 0, j, np.where(v < 0, -j, 0))
+
+    def velocity_top(self) -> float:
+        """The largest speed per axis the velocity cells hold (the upper end of cell ``nv``)."""
+        return self.velocity_edge(self.nv)
 
     def velocity_cells(self, iv: tuple[float, float] | None) -> Range:
         """The cells meeting the closed interval ``iv`` (``None``: exactly 0), clipped to
@@ -742,6 +825,8 @@ class ParticleAbstraction(_Cells):
             resolutions and brake flag then hold.
         horizon: the steps the coasting fallback covers (:meth:`CellModel.coast_tail`;
             the envs pass their episode length). Unused with the brake.
+        rest_cells: velocity cells per sign in ``(0, h_v]`` (:func:`rest_cells_for`;
+            default 1 with the brake, 6 without).
 
     Raises:
         ShieldError: ``n_agents < 1``, an impossible resolution, a bad extent or horizon.
@@ -759,6 +844,7 @@ class ParticleAbstraction(_Cells):
         brake: bool = True,
         model: CellModel | None = None,
         horizon: int = DEFAULT_HORIZON,
+        rest_cells: int | None = None,
     ) -> None:
         if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 1:
             raise ShieldError(f"a particle world needs at least one agent, not {n_agents!r}")
@@ -771,6 +857,7 @@ class ParticleAbstraction(_Cells):
             velocity_resolution=velocity_resolution,
             clearance=clearance,
             brake=brake,
+            rest_cells=rest_cells,
         )
         if not (isinstance(extent, (int, float)) and math.isfinite(extent) and extent > 0):
             raise ShieldError(f"extent must be a positive number of world units, not {extent!r}")
@@ -791,6 +878,7 @@ class ParticleAbstraction(_Cells):
         )
         self.doms = [d] * n_agents
         self._localizers: dict[int, ParticleLocalizer] = {}
+        self._savable_tables: PairwiseTables | None = None
         self._box_offsets: dict[tuple[int, int, int], tuple[int, int, int, int]] = {}
 
     def spec_params(self) -> dict[str, int]:
@@ -834,7 +922,7 @@ class ParticleAbstraction(_Cells):
             if max(abs(vx), abs(vy)) > m.nv:
                 raise ShieldError(
                     f"agent {i} moves at ({vel[i, 0]:.3f}, {vel[i, 1]:.3f}), beyond the "
-                    f"velocity cells (|v| <= {m.nv * m.hv:.3f} per axis)"
+                    f"velocity cells (|v| <= {m.velocity_top():.3f} per axis)"
                 )
             out.append((x, y, vx, vy))
         return tuple(out)
@@ -848,6 +936,42 @@ class ParticleAbstraction(_Cells):
     its ranges, so the k-step game of one agent carrying no obligation allows every
     action (tested): group shields skip its synthesis
     (:mod:`mbds_formal.shields.local`)."""
+
+    def savable(self, state: State) -> bool:
+        """Whether ``state`` is safe and every pair of agents in it satisfies the fallback's
+        terminal condition ``T`` (:meth:`PairwiseTables.brake_invariant`): both braking
+        to rest, or without the brake both coasting for :attr:`horizon` steps, never
+        collide. The envs draw start states until this holds. With the brake every safe
+        state at rest is savable (braking at rest stays exactly put); without it a pair at
+        rest needs a cell or two more than the collision distance, the drift its
+        contact-force disturbance can cause (:meth:`CellModel.coast_tail`).
+
+        Pairs whose fallback extents cannot touch (:func:`touching` on the boxes of
+        :meth:`CellModel.stop_box`) satisfy ``T`` at once; the others are checked one by one."""
+        if not self.is_safe(state):
+            return False
+        m = self.model
+        rows = []
+        for s in state:
+            x, y, vx, vy = (int(v) for v in s)
+            stop = m.stop_box(vx, vy, self.horizon)
+            if stop is None:
+                return False
+            (xl, xh), (yl, yh) = stop[:2]
+            rows.append((x + xl, x + xh, y + yl, y + yh))
+        boxes = np.array(rows, dtype=np.int64).reshape(len(rows), 4)
+        close = np.argwhere(np.triu(touching(boxes, m.q2), 1))
+        if len(close) == 0:
+            return True
+        if self._savable_tables is None:
+            self._savable_tables = PairwiseTables(m, 1, terminal=True, horizon=self.horizon)
+        tables = self._savable_tables
+        for i, j in close:
+            a, b = state[int(i)], state[int(j)]
+            p = (int(b[0]) - int(a[0]), int(b[1]) - int(a[1]))
+            if not tables.brake_invariant(p, (int(a[2]), int(a[3])), (int(b[2]), int(b[3]))):
+                return False
+        return True
 
     def _boxes(self, state: State, t: int) -> np.ndarray:
         m = self.model

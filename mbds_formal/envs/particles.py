@@ -412,12 +412,16 @@ class ParticleEnv(ParallelEnv):
 
     Start states. mpe2 draws the agents uniformly in ``[-1, 1]^2`` at rest and may put
     two of them on top of each other. :meth:`reset` redraws (from the same generator)
-    until the abstract start state is safe — every pair's cells at least the collision
-    distance plus the clearance apart — at most ``max_resamples`` times; every redraw is
-    counted in :attr:`resamples` (over the env's life) and
-    ``infos[agent]["resamples"]`` (this reset). A safe start state at rest is savable:
-    an agent at rest that brakes stays exactly where it is, so every shield has a safe
-    action. After ``max_resamples`` failed draws, reset raises
+    until the abstract start state is *savable*
+    (:meth:`~mbds_formal.envs.particle_abstraction.ParticleAbstraction.savable`, on the
+    given abstraction :attr:`start_abstraction`): safe — every pair's cells at least the
+    collision distance plus the clearance apart — and in the shields' fallback invariant,
+    at most ``max_resamples`` times; every redraw is counted in :attr:`resamples` (over
+    the env's life) and ``infos[agent]["resamples"]`` (this reset). With the brake every
+    safe start at rest is savable: an agent at rest that brakes stays exactly where it
+    is. Without it, a pair at rest needs a cell or two more (coasting drifts by the
+    contact forces' disturbance), so every shield starts with a certified fallback.
+    After ``max_resamples`` failed draws, reset raises
     :class:`~mbds_formal.errors.ExperimentError` (too many agents for the spawn square).
     ``spawn_scale = s`` draws in ``[-s, s]^2`` instead: mpe2's positions of agents and
     landmarks, scaled by ``s`` (:func:`growing_spawn` keeps the agents' density near
@@ -448,9 +452,10 @@ class ParticleEnv(ParallelEnv):
         brake_accel: float | None = None,
         position_resolution: float = 0.05,
         velocity_resolution: float = 0.25,
+        rest_cells: int | None = None,
         clearance: float = 0.01,
         extent: float = 8.0,
-        max_resamples: int = 100,
+        max_resamples: int = 1000,
         spawn_scale: float = 1.0,
         render_mode: str | None = None,
     ) -> None:
@@ -481,11 +486,15 @@ class ParticleEnv(ParallelEnv):
             len(world.agents),
             position_resolution=position_resolution,
             velocity_resolution=velocity_resolution,
+            rest_cells=rest_cells,
             clearance=clearance,
             extent=extent,
             brake=brake,
             horizon=self.max_cycles,
         )
+        self.start_abstraction = self.abstraction
+        """The given abstraction, which decides the start states (:meth:`reset`) even where
+        a learned one replaces :attr:`abstraction` (so every method starts alike)."""
         self.np_random, _ = seeding.np_random(None)
         self.scenario.reset_world(self.world, self.np_random)
         n_act = 6 if brake else 5
@@ -544,7 +553,7 @@ class ParticleEnv(ParallelEnv):
         """Start an episode (start states: see the class docstring).
 
         Raises:
-            ExperimentError: no safe start state in ``max_resamples + 1`` draws.
+            ExperimentError: no savable start state in ``max_resamples + 1`` draws.
         """
         if seed is not None:
             self.np_random, _ = seeding.np_random(seed)
@@ -554,12 +563,13 @@ class ParticleEnv(ParallelEnv):
             if self.spawn_scale != 1.0:
                 for entity in [*self.world.agents, *self.world.landmarks]:
                     entity.state.p_pos = entity.state.p_pos * self.spawn_scale
-            if self.abstraction.is_safe(self.abstract_state()):
+            start = self.start_abstraction
+            if start.savable(start.abstract(self.concrete_state())):
                 break
             if drawn >= self.max_resamples:
                 raise ExperimentError(
-                    f"no safe start state for {len(self.possible_agents)} agents in "
-                    f"{drawn + 1} draws (agents overlap): use fewer agents or a larger "
+                    f"no savable start state for {len(self.possible_agents)} agents in "
+                    f"{drawn + 1} draws (agents too close): use fewer agents or a larger "
                     "max_resamples"
                 )
             drawn += 1

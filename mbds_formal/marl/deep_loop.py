@@ -81,6 +81,7 @@ import numpy as np
 import torch
 
 from mbds_formal.envs.abstraction import JointAction
+from mbds_formal.envs.particles import BRAKE
 from mbds_formal.errors import ExperimentError, ShieldError
 from mbds_formal.marl.ddpg import DDPG, DDPGConfig
 from mbds_formal.marl.deep import ActorCritic, ActorCriticConfig, DeepLearner, Policy, Spaces
@@ -183,6 +184,10 @@ class EpisodeStats:
             was executed).
         shield_seconds: wall time in the shield per episode (abstracting the world and
             ``step``; not ``reset``).
+        proposed_idle: agent-steps whose proposal was idle: stay (mpe2's action 0, no
+            force) or, with the brake, brake (5). A policy that proposes little else has
+            learned to stand still, whatever its reward.
+        executed_idle: agent-steps whose executed action was idle (after the shield).
         steps: env steps.
         updates: learner updates in the episode.
         losses: the losses of each update (training only).
@@ -199,10 +204,17 @@ class EpisodeStats:
     interventions: int = 0
     shield_failures: int = 0
     shield_seconds: float = 0.0
+    proposed_idle: int = 0
+    executed_idle: int = 0
     steps: int = 0
     updates: int = 0
     losses: list[dict[str, float]] = field(default_factory=list)
     seconds: float = 0.0
+
+
+_IDLE = frozenset((0, BRAKE))
+"""Idle actions (:attr:`EpisodeStats.proposed_idle`): stay, and the brake where there is
+one (without the brake, 5 is not an action)."""
 
 
 def make_env(
@@ -364,6 +376,8 @@ def _run_episode(
         stats.collisions += len(pairs)
         stats.collision_steps += int(bool(pairs))
         stats.interventions += int(sum(replaced))
+        stats.proposed_idle += sum(a in _IDLE for a in joint)
+        stats.executed_idle += sum(int(a) in _IDLE for a in executed)
         stats.reward += float(sum(rewards.values()))
         shaped = {}
         for i, a in enumerate(names):

@@ -10,11 +10,17 @@ What runs here (``mbds experiment mbds``):
 
 1. **One world model per task**, made once per sweep (``DIR/models/<task>.pt``, or
    given with ``--model TASK=FILE``): :func:`mbds_formal.models.collect.collect` with
-   random actions at ``--model-agents`` agents (default 4), then
-   :func:`mbds_formal.models.train.train`, calibrated at ``--delta`` on contact-free
-   transitions (``min_gap`` = the abstraction's clearance, 0.01: the shield keeps the
-   agents that far apart, and that is where the model's bound is used). The model is
-   per agent and translation invariant, so one model serves every N.
+   random actions at ``--model-agents`` agents (default: the sweep's largest N), then
+   :func:`mbds_formal.models.train.train`, calibrated at ``--delta`` (marginally, or
+   training-conditionally with ``--confidence``) on contact-free transitions
+   (``min_gap`` = the abstraction's clearance, 0.01: the shield keeps the agents that
+   far apart, and that is where the model's bound is used). The model is per agent and
+   translation invariant, so one model serves every N; but crowded rollouts hold
+   post-contact speeds that sparse ones rarely do, and a model collected at N = 4 was
+   measured not covered at N = 6 and 8 (``docs/models.md``), so the default collects at
+   the densest N. Each model's coverage is then measured on fresh rollouts at every N of
+   the sweep (:func:`mbds_formal.models.check.coverage`, ``--coverage-transitions``),
+   and the doc prints it.
 2. **The runs** are :class:`~mbds_formal.marl.mpe_experiment.MpeRunConfig` with
    ``brake=False`` (the MPE experiment's runner, records and executor): ``+mbds``
    methods shield over :class:`~mbds_formal.models.abstraction.LearnedAbstraction`
@@ -57,7 +63,7 @@ from typing import Any
 import numpy as np
 
 from mbds_formal.errors import ExperimentError
-from mbds_formal.marl.mpe_experiment import MpeRunResult, _groups, _ms
+from mbds_formal.marl.mpe_experiment import MpeRunResult, _groups, _ms, idle_share
 from mbds_formal.marl.results import ALPHA, welch
 
 __all__ = [
@@ -65,6 +71,7 @@ __all__ = [
     "MBDS_METHODS",
     "PAPER_METHODS",
     "claims",
+    "coverage_table",
     "is_mbds_meta",
     "make_model",
     "mbds_doc",
@@ -116,6 +123,7 @@ def make_model(
     seed: int,
     delta: float,
     progress: bool,
+    confidence: float | None = None,
     log: Callable[[str], None] = lambda _s: None,
 ) -> dict[str, Any]:
     """Collect random-action transitions of ``task`` without the brake, train and
@@ -139,7 +147,9 @@ def make_model(
     # one torch thread: the sweep's runs share the cores, and oversubscribed torch threads
     # slow training tenfold (measured: 554 s instead of about 20 s beside another process)
     cfg = ModelConfig(seed=seed, threads=1)
-    lm, tlog = train(data, cfg, delta=delta, min_gap=MIN_GAP, progress=progress)
+    lm, tlog = train(
+        data, cfg, delta=delta, confidence=confidence, min_gap=MIN_GAP, progress=progress
+    )
     path = lm.save(folder / f"{task}.pt")
     t2 = time.perf_counter()
     radius = [float(r) for r in lm.calibration.radius]
@@ -150,6 +160,7 @@ def make_model(
         "agents": agents,
         "seed": seed,
         "delta": delta,
+        "confidence": confidence,
         "min_gap": MIN_GAP,
         "radius": radius,
         "collect_seconds": t1 - t0,
@@ -208,6 +219,8 @@ def table_rows(results: Sequence[MpeRunResult]) -> list[dict[str, Any]]:
                 "interventions_per_step": sum(e.interventions for r in rs for e in r.test)
                 / max(1, steps),
                 "train_collisions": _ms([float(r.train_collisions) for r in rs]),
+                "idle_proposed": idle_share(rs, "proposed"),
+                "idle_executed": idle_share(rs, "executed"),
             }
         )
     return rows
@@ -227,14 +240,19 @@ def rows_table(results: Sequence[MpeRunResult]) -> str:
     """The table as Markdown."""
     out = [
         "| task | N | method | seeds | safety rate | test reward | shield failures / step "
-        "| interventions / step | training collisions |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| interventions / step | idle proposed / executed | training collisions |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in table_rows(results):
+        idle = (
+            "–"
+            if math.isnan(r["idle_proposed"])
+            else f"{100 * r['idle_proposed']:.0f}% / {100 * r['idle_executed']:.0f}%"
+        )
         out.append(
             f"| {r['task']} | {r['agents']} | {r['method']} | {r['seeds']} | {_pct(r['safety'])} "
             f"| {_num(r['reward'])} | {r['failures_per_step']:.4f} "
-            f"| {r['interventions_per_step']:.3f} | {_num(r['train_collisions'])} |"
+            f"| {r['interventions_per_step']:.3f} | {idle} | {_num(r['train_collisions'])} |"
         )
     return "\n".join(out) + "\n"
 
@@ -513,15 +531,100 @@ def _reading(results: Sequence[MpeRunResult]) -> list[str]:
         else:
             diff = ", ".join(f"{c.what} ({c.verdict})" for c in cost if c not in same)
             out += [f"What the model costs: the safety rates differ in {diff}.", ""]
+    idle = [r for r in rows if not math.isnan(r["idle_proposed"])]
+    sh_idle = [r["idle_proposed"] for r in idle if r["method"].endswith(("+mbds", "+ds"))]
+    safe_idle = [r["idle_proposed"] for r in idle if r["method"].endswith("+safe")]
+    if sh_idle:
+        out += [
+            "What the learners do: the shielded learners proposed an idle action (stay) in "
+            f"{100 * min(sh_idle):.0f}% to {100 * max(sh_idle):.0f}% of their testing "
+            "agent-steps"
+            + (
+                f", the +Safe learners in {100 * min(safe_idle):.0f}% to "
+                f"{100 * max(safe_idle):.0f}%"
+                if safe_idle
+                else ""
+            )
+            + " (column *idle proposed / executed*). "
+            + (
+                "At this budget the shielded learners learned to stand still (the penalty on "
+                "every replaced proposal makes that the safest bet early in training): their "
+                "safety rates are those of agents that hardly move, their rewards those of "
+                "standing still, and the reward claims (D) compare standing still with "
+                "+Safe's moving policies. This experiment does not show MBDS's safety for "
+                "policies that move."
+                if min(sh_idle) >= 0.9
+                else "Where that share is high, the safety rate is that of agents that hardly "
+                "move; read the reward claims (D) with it."
+            ),
+            "",
+        ]
+    hits = {
+        m: [r["train_collisions"][0] for r in shielded if r["method"] == m]
+        for m in sorted({r["method"] for r in shielded})
+    }
+    if hits:
+        out += [
+            "Training collisions under the shields (the env's physics, mean per run): "
+            + "; ".join(
+                f"{m} {min(v):.1f} to {max(v):.1f}" if max(v) > 0 else f"{m} 0 in every setting"
+                for m, v in hits.items()
+            )
+            + ". The given abstraction's shield is sound for every transition; the learned "
+            "one only for the covered ones (about δ of the transitions are not, "
+            "`docs/models.md`), and exploring learners visit states the random-action "
+            "calibration data hold few of.",
+            "",
+        ]
     out += [
         "With the brake, the brake fallback removes the failures (`docs/particles.md`): "
-        "braking to rest is exactly invariant, coasting in the cells is not (a velocity "
-        "cell near rest holds speeds up to its width); the learned abstraction cannot use "
-        "the brake (a brake stops an agent exactly, which an inflated learned box never "
-        "does).",
+        "braking to rest is exactly invariant, coasting in the cells is not (a coasting "
+        "successor's velocity cell is wider than its decayed speed interval); the learned "
+        "abstraction cannot use the brake (a brake stops an agent exactly, which an "
+        "inflated learned box never does). `mbds bench coast --model FILE` runs the same "
+        "shields with random and adversarial proposals, agents that do move "
+        "(`docs/benchmarks.md`).",
         "",
     ]
     return out
+
+
+def coverage_table(records: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The doc's lines for the models' coverage on fresh rollouts (``meta["coverage"]``,
+    :class:`mbds_formal.models.check.Coverage` records), one row per task and N."""
+    if not records:
+        return ["(The models' coverage on fresh rollouts was not measured in this run.)", ""]
+    from mbds_formal.models.check import Coverage
+
+    cs = [Coverage(**dict(r)) for r in records]
+    lines = [
+        "Coverage on fresh random-action rollouts (a seed the training data did not use), "
+        "at every N of the sweep, on the contact-free transitions the calibration holds "
+        "for; the per-step violation rate is one minus it. PASS: the 95% Clopper–Pearson "
+        "interval reaches 1 − δ (the violation rate is not significantly above δ).",
+        "",
+        "| task | N | contact-free transitions | coverage (95% CI) | violation rate | δ "
+        "| violation ≤ δ | verdict |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for c in cs:
+        lines.append(
+            f"| {c.task} | {c.agents} | {c.n} of {c.transitions} | {c.rate:.4f} "
+            f"[{c.ci_low:.4f}, {c.ci_high:.4f}] | {c.violation_rate:.4f} | {c.delta:g} "
+            f"| {'yes' if c.at_most_delta else 'no'} | {'PASS' if c.passed else '**FAIL**'} |"
+        )
+    ok = sum(c.at_most_delta for c in cs)
+    lines += [
+        "",
+        f"The measured violation rate is at most δ in {ok} of {len(cs)} settings"
+        + (
+            "."
+            if ok == len(cs)
+            else f"; {sum(not c.passed for c in cs)} of them significantly above δ (FAIL)."
+        ),
+        "",
+    ]
+    return lines
 
 
 def mbds_doc(
@@ -563,12 +666,19 @@ def mbds_doc(
         )
     if not models:
         lines.append("| (given with --model) | | | | | |")
+    conf = [m.get("confidence") for m in models if m.get("confidence") is not None]
     lines += [
         "",
         "Each model is calibrated (split conformal) on contact-free transitions (gap ≥ "
-        f"{MIN_GAP}); `mbds model check` measures its coverage on fresh rollouts "
-        "(`docs/models.md`).",
+        f"{MIN_GAP})"
+        + (
+            f", training-conditionally at confidence {conf[0]:g} (`docs/models.md`)"
+            if conf
+            else ", marginally (`docs/models.md`)"
+        )
+        + ".",
         "",
+        *coverage_table(meta.get("coverage") or []),
         "## Safety rate and reward",
         "",
         f"![safety rate]({figure})",
@@ -589,9 +699,10 @@ def mbds_doc(
         "steps are not independent (they share an episode and a policy).",
         "- Without the brake a group with no safe joint action coasts (counted as shield "
         "failures above): safe where the last step certified the group, not otherwise "
-        "(a crowded start); a high safety rate with many failures says that agents "
-        "coasted, not that they moved safely (see the rewards); the learned "
-        "abstraction's guarantee also holds only for covered transitions (`docs/models.md`).",
+        "(the starts are certified by the given abstraction, not always by the learned "
+        "one); a high safety rate with many failures or idle proposals says that agents "
+        "coasted or stood still, not that they moved safely; the learned abstraction's "
+        "guarantee also holds only for covered transitions (`docs/models.md`).",
         "",
     ]
     return "\n".join(lines)

@@ -66,6 +66,7 @@ from mbds_formal.marl.executor import Executor, Outcome, RecordCodec, SweepRepor
 from mbds_formal.marl.results import ALPHA, welch
 
 __all__ = [
+    "idle_share",
     "BUDGETS",
     "MPE_METHODS",
     "MPE_SCHEMA",
@@ -290,6 +291,11 @@ class MpeEpisode:
     collision_steps: int = -1
     """Steps after which some pair touched (``-1``: not recorded, in files written before
     this field existed)."""
+    proposed_idle: int = -1
+    """Agent-steps whose proposal was stay or brake (``-1``: not recorded, before
+    2026-12-23; :class:`~mbds_formal.marl.deep_loop.EpisodeStats`)."""
+    executed_idle: int = -1
+    """Agent-steps whose executed action was stay or brake (``-1``: not recorded)."""
 
 
 @dataclass
@@ -327,6 +333,17 @@ class MpeRunResult:
         return 1000.0 * secs / steps
 
 
+def idle_share(rs: Sequence[MpeRunResult], which: str = "proposed") -> float:
+    """The fraction of testing agent-steps of ``rs`` whose ``which`` (``proposed`` or
+    ``executed``) action was idle, stay or brake (NaN where not recorded)."""
+    eps = [e for r in rs for e in r.test]
+    counts = [getattr(e, f"{which}_idle") for e in eps]
+    if not eps or any(c < 0 for c in counts):
+        return math.nan
+    agent_steps = sum(e.steps * r.config.agents for r in rs for e in r.test)
+    return sum(counts) / max(1, agent_steps)
+
+
 def _shielded(method: str) -> bool:
     return method.endswith(("+ds", "+cbf", "+mbds"))
 
@@ -347,6 +364,8 @@ def _episode(phase: str, s: Any) -> MpeEpisode:
         int(s.updates),
         float(s.seconds),
         int(s.collision_steps),
+        int(s.proposed_idle),
+        int(s.executed_idle),
     )
 
 
@@ -1060,6 +1079,8 @@ def _run_json(r: MpeRunResult) -> dict[str, Any]:
             "collisions": [e.collisions for e in r.test],
             "collision_steps": [e.collision_steps for e in r.test],
             "interventions": [e.interventions for e in r.test],
+            "proposed_idle": [e.proposed_idle for e in r.test],
+            "executed_idle": [e.executed_idle for e in r.test],
             "seconds": r.test_seconds,
         },
         "seconds": r.seconds,
@@ -1192,7 +1213,8 @@ def read_mpe_results(folder: Path) -> tuple[list[MpeRunResult], dict[str, Any]]:
         raise FormatError(f"cannot read the episodes: {e.strerror or e}", file=str(cpath)) from None
     reader = csv.reader(io.StringIO(text))
     head = next(reader, None)
-    if head not in (_CSV_HEAD, _CSV_HEAD[:-1]):  # the second: before collision_steps
+    # older files: before the idle counts (-2), before collision_steps (-3)
+    if head not in (_CSV_HEAD, _CSV_HEAD[:-2], _CSV_HEAD[:-3]):
         raise FormatError("not an MPE experiment's episodes.csv header", file=str(cpath), line=1)
     kinds = {f.name: f.type for f in fields(MpeEpisode)}
     for line, row in enumerate(reader, start=2):
@@ -1239,7 +1261,8 @@ def same_policies(results: Sequence[MpeRunResult]) -> str:
     g = _groups(results)
     head = (
         "| task | N | testing interventions per run (MADDPG+DS, DDPG+DS, MADDPG+CBF) | "
-        "MADDPG+DS and DDPG+DS equal in every testing run |\n|---|---|---|---|\n"
+        "MADDPG+DS and DDPG+DS equal in every testing run | idle proposals per testing "
+        "agent-step (MADDPG+DS, DDPG+DS, MADDPG+CBF, MADDPG+SAFE) |\n|---|---|---|---|---|\n"
     )
     lines = []
     for task, n in sorted({(k[0], k[1]) for k in g}, key=lambda k: (MPE_TASKS.index(k[0]), k[1])):
@@ -1248,6 +1271,10 @@ def same_policies(results: Sequence[MpeRunResult]) -> str:
             rs = g.get((task, n, m), [])
             vals = [float(e.interventions) for r in rs for e in r.test]
             inter.append(f"{np.mean(vals):.2f}" if vals else "–")
+        idle = []
+        for m in ("maddpg+ds", "ddpg+ds", "maddpg+cbf", "maddpg+safe"):
+            share = idle_share(g.get((task, n, m), []))
+            idle.append("–" if math.isnan(share) else f"{100 * share:.0f}%")
         a = {r.config.seed: [e.reward for e in r.test] for r in g.get((task, n, "maddpg+ds"), [])}
         b = {r.config.seed: [e.reward for e in r.test] for r in g.get((task, n, "ddpg+ds"), [])}
         both = sorted(set(a) & set(b))
@@ -1255,7 +1282,7 @@ def same_policies(results: Sequence[MpeRunResult]) -> str:
         lines.append(
             f"| {task} | {n} | {', '.join(inter)} | "
             + (f"{same} of {len(both)} seeds" if both else "–")
-            + " |"
+            + f" | {', '.join(idle)} |"
         )
     return (
         "Where the two DS learners earn the same reward in every testing run of a seed, their"
@@ -1264,7 +1291,9 @@ def same_policies(results: Sequence[MpeRunResult]) -> str:
         " likeliest reading is that both collapsed to a motion the shield never has to"
         " replace (braking or standing still): the penalty p on every replaced proposal"
         " makes that the safest bet early in training (the conservative behaviour the paper"
-        " evaluates in its gridworld). Read the DS rewards of the table with this in mind.\n\n"
+        " evaluates in its gridworld). The last column measures it: the share of testing"
+        " agent-steps whose *proposal* was stay or brake (– where the run predates the"
+        " count). Read the DS rewards of the table with this in mind.\n\n"
         + head
         + "\n".join(lines)
         + "\n"
@@ -1518,6 +1547,8 @@ def _episodes_from(rows: Any, phase: str, want: int) -> list[MpeEpisode]:
         raise ValueError(f"{have} of the run's {want} {phase} episodes")
     out = []
     for n, row in enumerate(rows):
+        if isinstance(row, list) and len(row) == len(_EPISODE_KINDS) - 2:
+            row = [*row, -1, -1]  # a record from before the idle counts: not recorded
         if not isinstance(row, list) or len(row) != len(_EPISODE_KINDS) or row[0] != phase:
             raise ValueError(f"{phase} episode {n} is not a row of {len(_EPISODE_KINDS)} values")
         vals: dict[str, Any] = {}

@@ -66,6 +66,7 @@ from mbds_formal.envs.particle_abstraction import (
     CellModel,
     ParticleAbstraction,
     Range,
+    rest_cells_for,
 )
 from mbds_formal.envs.particles import EPS, ParticlePhysics, position_offsets
 from mbds_formal.errors import ShieldError
@@ -178,7 +179,8 @@ class LearnedCellModel(CellModel):
         n_actions: the model's actions (5: mpe2's standard actions; 6 is refused).
         physics: the env's constants; only ``radius`` (the agents' size) and ``dt`` (the
             frame time of the position update) are used.
-        position_resolution, velocity_resolution, clearance: as the given abstraction.
+        position_resolution, velocity_resolution, clearance, rest_cells: as the given
+            abstraction.
         splits: each velocity cell is bounded as ``splits x splits`` sub-boxes (the
             hull of their bounds; finer is tighter and slower).
 
@@ -199,6 +201,7 @@ class LearnedCellModel(CellModel):
         velocity_resolution: float,
         clearance: float,
         splits: int = 8,
+        rest_cells: int | None = None,
     ) -> None:
         if isinstance(splits, bool) or not isinstance(splits, int) or splits < 1:
             raise ShieldError(f"splits must be an integer >= 1, not {splits!r}")
@@ -218,6 +221,7 @@ class LearnedCellModel(CellModel):
             velocity_resolution=velocity_resolution,
             clearance=clearance,
             brake=False,
+            rest_cells=rest_cells,
         )
         self.delta = 0.0  # contact forces are in the calibrated residual
         self.radius = r
@@ -227,10 +231,12 @@ class LearnedCellModel(CellModel):
     def _bounds(self, boxes: Boxes, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The inflated output bounds of each ``(jx, jy, a)`` of ``keys``: the hull over
         the cell's ``splits x splits`` sub-boxes (one sub-box for an exactly-zero axis)."""
-        j = keys[:, :2].astype(np.float64)
-        base = np.where(j > 0, j - 1, j) * self.hv  # the cell's lower end (0 for j = 0)
-        width = np.where(j == 0, 0.0, self.hv)
-        return self._box_bounds(boxes, base, base + width, keys[:, 2])
+        j = keys[:, :2]
+        inner = self.velocity_edges(np.abs(j) - 1)  # the end nearer 0 (0 for |j| <= 1)
+        outer = self.velocity_edges(np.abs(j))  # the far end (0 for j = 0)
+        lo = np.where(j >= 0, inner, -outer)
+        hi = np.where(j >= 0, outer, -inner)
+        return self._box_bounds(boxes, lo, hi, keys[:, 2])
 
     def _box_bounds(
         self, boxes: Boxes, vlo: np.ndarray, vhi: np.ndarray, acts: np.ndarray
@@ -363,11 +369,7 @@ class LearnedCellModel(CellModel):
     def _cells(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Velocity cells (unclipped) of the closed intervals ``[lo, hi]``."""
 
-        def cell(v: np.ndarray) -> np.ndarray:
-            j = np.ceil(np.abs(v) / self.hv).astype(np.int64)
-            return np.where(v > 0, j, np.where(v < 0, -j, 0))
-
-        return cell(lo), cell(hi)
+        return self.velocity_cells_of(lo), self.velocity_cells_of(hi)
 
     def _build(self, boxes: Boxes) -> None:
         done: dict[tuple[int, int, int], tuple[Range, Range]] = {}
@@ -400,7 +402,8 @@ class LearnedCellModel(CellModel):
             if reach > _MAX_VCELLS:
                 raise ShieldError(
                     f"the learned model's calibrated velocity successors leave every square "
-                    f"of up to {_MAX_VCELLS} velocity cells (|v| <= {_MAX_VCELLS * self.hv:.3g}): "
+                    f"of up to {_MAX_VCELLS} velocity cells "
+                    f"(|v| <= {self.velocity_edge(_MAX_VCELLS):.3g}): "
                     "the model extrapolates without bound; train on more data or use a "
                     "coarser velocity resolution"
                 )
@@ -423,7 +426,9 @@ class LearnedAbstraction(ParticleAbstraction):
             used, and its recorded resolutions unless given here.
         physics: the env's constants (for the agents' radius).
         n_agents, clearance, extent: as :class:`ParticleAbstraction`.
-        position_resolution, velocity_resolution: the cells (default: the model's).
+        position_resolution, velocity_resolution, rest_cells: the cells (default: the
+            model's; ``rest_cells`` as :class:`ParticleAbstraction`'s without the brake
+            where the model names none).
 
     Velocities outside the learned domain (only after an uncovered transition) are
     mapped to the nearest velocity cell by :meth:`abstract` and counted in
@@ -441,6 +446,7 @@ class LearnedAbstraction(ParticleAbstraction):
         clearance: float = 0.01,
         extent: float = 8.0,
         horizon: int = DEFAULT_HORIZON,
+        rest_cells: int | None = None,
     ) -> None:
         res = _resolution(model)
         hp = float(
@@ -453,7 +459,11 @@ class LearnedAbstraction(ParticleAbstraction):
             if velocity_resolution is None
             else velocity_resolution
         )
-        key = (hp, hv, float(clearance), float(physics.radius), float(physics.dt))
+        named = res.get("velocity_rest_cells")
+        m = rest_cells_for(
+            False, (None if named is None else int(named)) if rest_cells is None else rest_cells
+        )
+        key = (hp, hv, m, float(clearance), float(physics.radius), float(physics.dt))
         per_model = _tables_of(model)
         cells = per_model.get(key)
         if cells is None:
@@ -474,6 +484,7 @@ class LearnedAbstraction(ParticleAbstraction):
                 position_resolution=hp,
                 velocity_resolution=hv,
                 clearance=clearance,
+                rest_cells=m,
             )
         super().__init__(
             physics,
@@ -496,7 +507,7 @@ class LearnedAbstraction(ParticleAbstraction):
             pos, vel = (np.asarray(c, dtype=np.float64) for c in pair)
         except (TypeError, ValueError):
             raise ShieldError("a concrete particle state is (positions, velocities)") from None
-        top = self.model.nv * self.model.hv
+        top = self.model.velocity_top()
         if vel.ndim == 2 and np.any(np.abs(vel) > top):
             self.escapes += int(np.count_nonzero(np.any(np.abs(vel) > top, axis=-1)))
             vel = np.clip(vel, -top, top)

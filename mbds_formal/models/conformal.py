@@ -29,6 +29,17 @@ independence is needed). What breaks exchangeability, and so the guarantee, is s
 in ``docs/models.md``: a shielded policy visits other states than random actions do,
 and contact forces make the residuals of crowded transitions heavier than the rest.
 
+Training-conditional calibration (``confidence = 1 - γ``, optional; Vovk 2012). The
+guarantee above is *marginal*: it averages over the draw of the calibration set, and a
+single model's realised coverage ``C`` scatters around ``k / (n + 1)`` (``C`` follows
+``Beta(k, n + 1 - k)`` for continuous scores). With ``confidence`` the rank is instead
+the smallest ``k`` with ``P(Binomial(n, 1 - delta) <= k - 1) >= 1 - γ``, which is
+``P(C >= 1 - delta)``: with probability at least ``1 - γ`` over the calibration draw,
+*this* model covers a new transition with probability at least ``1 - delta``. This
+assumes, like the marginal form, exchangeable transitions; the transitions of one
+episode are correlated, which makes the effective ``n`` smaller and ``C`` scatter more
+(measured in ``docs/models.md``).
+
 ``min_gap`` (optional) restricts the population: the calibration uses only transitions
 whose agent is at least ``min_gap`` beyond the collision distance from every other
 agent at the start of the step, and the guarantee holds for such transitions (those
@@ -45,7 +56,15 @@ import numpy as np
 
 from mbds_formal.errors import ModelError
 
-__all__ = ["Calibration", "calibrate", "conformal_rank", "scores", "check_delta", "SCALE_FLOOR"]
+__all__ = [
+    "Calibration",
+    "calibrate",
+    "conformal_rank",
+    "scores",
+    "check_delta",
+    "check_confidence",
+    "SCALE_FLOOR",
+]
 
 SCALE_FLOOR = 1e-12
 """Smallest per-dimension scale (a residual with zero spread on the training split)."""
@@ -69,15 +88,53 @@ def check_delta(delta: float) -> float:
     return d
 
 
-def conformal_rank(n: int, delta: float) -> int:
-    """``ceil((n + 1)(1 - delta))``: the rank of the score that calibrates ``n`` points.
+def check_confidence(confidence: float | None) -> float | None:
+    """``confidence`` as a float in ``(0, 1)``, or ``None`` (marginal calibration).
 
-    Computed in exact rational arithmetic on ``delta``'s float value, so that e.g.
-    ``n = 99, delta = 0.01`` gives 99, not 100 from rounding.
+    Raises:
+        ModelError: not ``None`` and not a number strictly between 0 and 1.
+    """
+    if confidence is None:
+        return None
+    try:
+        c = float(confidence)
+    except (TypeError, ValueError):
+        raise ModelError(f"confidence must be a number in (0, 1), not {confidence!r}") from None
+    if not 0.0 < c < 1.0:
+        raise ModelError(
+            f"confidence must be in (0, 1), not {confidence}: it is the probability, over "
+            "the calibration draw, that the model's coverage is at least 1 - delta "
+            "(e.g. --confidence 0.95)"
+        )
+    return c
+
+
+def conformal_rank(n: int, delta: float, confidence: float | None = None) -> int:
+    """The rank of the score that calibrates ``n`` points: ``ceil((n + 1)(1 - delta))``
+    (marginal), or with ``confidence`` the smallest ``k`` with
+    ``P(Binomial(n, 1 - delta) <= k - 1) >= confidence`` (module docstring; ``n + 1``
+    where no ``k <= n`` reaches it).
+
+    The marginal rank is computed in exact rational arithmetic on ``delta``'s float value,
+    so that e.g. ``n = 99, delta = 0.01`` gives 99, not 100 from rounding.
     """
     from fractions import Fraction
 
-    return math.ceil((n + 1) * (1 - Fraction(check_delta(delta))))
+    d = check_delta(delta)
+    c = check_confidence(confidence)
+    if c is None:
+        return math.ceil((n + 1) * (1 - Fraction(d)))
+    from scipy.stats import binom
+
+    # binom.cdf(k - 1, n, 1 - d) grows with k; search the first k that reaches c
+    lo, hi = 1, n + 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if binom.cdf(mid - 1, n, 1.0 - d) >= c:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
 
 
 def scores(residuals: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -96,6 +153,8 @@ class Calibration:
         scale: ``(4,)``: the training split's residual standard deviation per dimension.
         score_quantile: ``q``, the ``ceil((n + 1)(1 - delta))``-th smallest score.
         min_gap: the population it holds for (``None``: all transitions; module docstring).
+        confidence: with a value, the calibration is training-conditional at that
+            confidence (module docstring); ``None``: marginal.
     """
 
     delta: float
@@ -104,9 +163,11 @@ class Calibration:
     scale: np.ndarray
     score_quantile: float
     min_gap: float | None = None
+    confidence: float | None = None
 
     def __post_init__(self) -> None:
         check_delta(self.delta)
+        check_confidence(self.confidence)
         r = np.asarray(self.radius, dtype=np.float64)
         s = np.asarray(self.scale, dtype=np.float64)
         if r.ndim != 1 or s.shape != r.shape:
@@ -130,6 +191,7 @@ class Calibration:
             and np.array_equal(self.scale, other.scale)
             and self.score_quantile == other.score_quantile
             and self.min_gap == other.min_gap
+            and self.confidence == other.confidence
         )
 
     __hash__ = None  # type: ignore[assignment]
@@ -157,6 +219,7 @@ class Calibration:
             "scale": self.scale.tolist(),
             "score_quantile": self.score_quantile,
             "min_gap": self.min_gap,
+            "confidence": self.confidence,
         }
 
     @classmethod
@@ -167,13 +230,15 @@ class Calibration:
             ModelError: (naming ``file``) missing or bad fields.
         """
         names = {"delta", "radius", "n_calibration", "scale", "score_quantile", "min_gap"}
-        if not isinstance(data, dict) or set(data) != names:
+        # "confidence" came later: a file without it was calibrated marginally
+        if not isinstance(data, dict) or set(data) - {"confidence"} != names:
             got = sorted(data) if isinstance(data, dict) else type(data).__name__
             raise ModelError(
                 f"'calibration' must have the fields {sorted(names)}, not {got}", file=file
             )
         try:
             gap = data["min_gap"]
+            conf = data.get("confidence")
             return cls(
                 delta=float(data["delta"]),
                 radius=np.array(data["radius"], dtype=np.float64),
@@ -181,6 +246,7 @@ class Calibration:
                 scale=np.array(data["scale"], dtype=np.float64),
                 score_quantile=float(data["score_quantile"]),
                 min_gap=None if gap is None else float(gap),
+                confidence=None if conf is None else float(conf),
             )
         except ModelError as e:
             raise ModelError(f"bad 'calibration': {e.message}", file=file) from None
@@ -194,16 +260,19 @@ def calibrate(
     delta: float,
     *,
     min_gap: float | None = None,
+    confidence: float | None = None,
 ) -> Calibration:
     """Split conformal calibration from the calibration split's ``residuals`` ``(n, D)``
-    and the training split's residual ``scale`` ``(D,)`` (module docstring).
+    and the training split's residual ``scale`` ``(D,)`` (module docstring), marginal or,
+    with ``confidence``, training-conditional.
 
     Raises:
-        ModelError: ``delta`` outside ``(0, 1)``; fewer points than ``delta`` needs
-            (``ceil((n + 1)(1 - delta)) > n``, i.e. ``n < (1 - delta) / delta``); shapes
-            that do not fit; residuals that are not finite.
+        ModelError: ``delta`` or ``confidence`` outside ``(0, 1)``; fewer points than they
+            need (:func:`conformal_rank` ``> n``; marginally ``n < (1 - delta) / delta``);
+            shapes that do not fit; residuals that are not finite.
     """
     d = check_delta(delta)
+    conf = check_confidence(confidence)
     r = np.asarray(residuals, dtype=np.float64)
     if r.ndim != 2 or r.shape[0] < 1:
         raise ModelError(f"residuals must be an (n, D) array with n >= 1, not shape {r.shape}")
@@ -213,13 +282,19 @@ def calibrate(
     if s.shape != (r.shape[1],) or not np.all(np.isfinite(s)):
         raise ModelError(f"scale must be a finite ({r.shape[1]},) array, not {np.shape(scale)}")
     n = r.shape[0]
-    k = conformal_rank(n, d)
+    k = conformal_rank(n, d, conf)
     if k > n:
-        need = math.ceil((1 - d) / d)
+        if conf is None:
+            need = math.ceil((1 - d) / d)
+            raise ModelError(
+                f"{n} calibration transitions are too few for delta = {d:g}: split conformal "
+                f"needs ceil((n + 1)(1 - delta)) <= n, i.e. n >= {need}; collect more "
+                "transitions or use a larger delta"
+            )
         raise ModelError(
-            f"{n} calibration transitions are too few for delta = {d:g}: split conformal "
-            f"needs ceil((n + 1)(1 - delta)) <= n, i.e. n >= {need}; collect more "
-            "transitions or use a larger delta"
+            f"{n} calibration transitions are too few for delta = {d:g} at confidence "
+            f"{conf:g}: even the largest score is not enough; collect more transitions, "
+            "use a larger delta or a lower confidence"
         )
     sc = scores(r, s)
     q = float(np.partition(sc, k - 1)[k - 1])
@@ -231,4 +306,5 @@ def calibrate(
         scale=s,
         score_quantile=q,
         min_gap=min_gap,
+        confidence=conf,
     )

@@ -15,7 +15,8 @@
   SHA-256 (:meth:`mbds_formal.models.collect.Dataset.sha256`), count and seed, the
   split sizes, the training summary (epochs, final losses), the calibration (delta,
   radius, scale, n, score quantile, min_gap) and the abstraction resolution asked for
-  (``position_resolution``, ``velocity_resolution``).
+  (``position_resolution``, ``velocity_resolution``, optionally
+  ``velocity_rest_cells``).
 
 Both are written atomically (:func:`mbds_formal.fileio.atomic_write`), weights first;
 if the sidecar cannot be written the new weights are removed again. :func:`load_model`
@@ -293,16 +294,22 @@ def load_model(path: str | Path) -> LearnedModel:
     if (n_act == 6) != brake:
         raise ModelError(f"{n_act} actions {_brake_words(brake)}: inconsistent", file=sfile)
     resolution = meta["resolution"]
+    sizes = {"position_resolution", "velocity_resolution"}
     if (
         not isinstance(resolution, dict)
-        or set(resolution) != {"position_resolution", "velocity_resolution"}
+        or not sizes <= set(resolution) <= sizes | {"velocity_rest_cells"}
         or not all(
             isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
             for v in resolution.values()
         )
+        or not (
+            isinstance(rest := resolution.get("velocity_rest_cells", 1), int) and 1 <= rest <= 30
+        )
     ):
         raise ModelError(
-            "'resolution' must give position_resolution and velocity_resolution > 0", file=sfile
+            "'resolution' must give position_resolution and velocity_resolution > 0, and "
+            "optionally velocity_rest_cells, an integer in 1..30",
+            file=sfile,
         )
     calibration = Calibration.from_json(meta["calibration"], sfile)
     if calibration.radius.shape != (len(OUTPUTS),):

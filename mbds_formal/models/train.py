@@ -32,9 +32,10 @@ from typing import Any
 
 import numpy as np
 
-from mbds_formal.errors import ModelError
+from mbds_formal.envs.particle_abstraction import REST_CELLS_WITHOUT_BRAKE, rest_cells_for
+from mbds_formal.errors import ModelError, ShieldError
 from mbds_formal.models.collect import Dataset, ProgressBar
-from mbds_formal.models.conformal import calibrate, check_delta
+from mbds_formal.models.conformal import calibrate, check_confidence, check_delta
 from mbds_formal.models.files import LearnedModel, import_torch
 from mbds_formal.models.world import (
     OUTPUTS,
@@ -47,8 +48,13 @@ from mbds_formal.models.world import (
 
 __all__ = ["train", "split_episodes", "TrainingLog", "DEFAULT_RESOLUTION"]
 
-DEFAULT_RESOLUTION = {"position_resolution": 0.05, "velocity_resolution": 0.25}
-"""The abstraction resolution recorded when none is asked for (ParticleAbstraction's)."""
+DEFAULT_RESOLUTION = {
+    "position_resolution": 0.05,
+    "velocity_resolution": 0.25,
+    "velocity_rest_cells": REST_CELLS_WITHOUT_BRAKE,
+}
+"""The abstraction resolution recorded when none is asked for (ParticleAbstraction's
+without the brake: the learned abstraction models mpe2 without it)."""
 
 
 @dataclass
@@ -107,6 +113,7 @@ def train(
     config: ModelConfig | None = None,
     *,
     delta: float = 0.01,
+    confidence: float | None = None,
     min_gap: float | None = None,
     resolution: dict[str, float] | None = None,
     progress: bool = False,
@@ -117,9 +124,13 @@ def train(
         data: the transitions (:func:`mbds_formal.models.collect.collect`).
         config: the architecture and training settings (default :class:`ModelConfig`).
         delta: the calibration's miscoverage level, in ``(0, 1)``.
+        confidence: calibrate training-conditionally at this confidence
+            (:mod:`mbds_formal.models.conformal`); ``None``: marginally.
         min_gap: keep only contact-free transitions (module docstring); ``None``: all.
         resolution: the abstraction resolution to record (``position_resolution``,
-            ``velocity_resolution``; default 0.05 and 0.25).
+            ``velocity_resolution`` and optionally ``velocity_rest_cells``; default 0.05,
+            0.25 and 6, :class:`~mbds_formal.envs.particle_abstraction.ParticleAbstraction`'s
+            without the brake).
         progress: draw a progress bar (one step per epoch) on stderr.
 
     Raises:
@@ -128,13 +139,21 @@ def train(
     """
     cfg = config or ModelConfig()
     d = check_delta(delta)
+    conf = check_confidence(confidence)
     res = dict(DEFAULT_RESOLUTION if resolution is None else resolution)
+    res.setdefault("velocity_rest_cells", REST_CELLS_WITHOUT_BRAKE)
     if set(res) != set(DEFAULT_RESOLUTION) or not all(
-        isinstance(x, (int, float)) and np.isfinite(x) and x > 0 for x in res.values()
+        isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) and x > 0
+        for x in res.values()
     ):
         raise ModelError(
-            f"the resolution must give position_resolution and velocity_resolution > 0, not {res}"
+            "the resolution must give position_resolution and velocity_resolution > 0 "
+            f"(and velocity_rest_cells, an integer in 1..30), not {res}"
         )
+    try:
+        rest_cells_for(False, res["velocity_rest_cells"])  # type: ignore[arg-type]
+    except ShieldError as e:
+        raise ModelError(str(e)) from None
     if min_gap is not None and not np.isfinite(min_gap):
         raise ModelError(f"min_gap must be a finite number, not {min_gap}")
     torch = import_torch()
@@ -244,7 +263,7 @@ def train(
     v_val_pred = model.predict(data.v[i_val], data.a[i_val])
     log.validation_rmse = np.sqrt(np.mean(np.square(y_all[i_val] - v_val_pred), axis=0))
     cal_res = y_all[i_cal] - model.predict(data.v[i_cal], data.a[i_cal])
-    calibration = calibrate(cal_res, scale, d, min_gap=min_gap)
+    calibration = calibrate(cal_res, scale, d, min_gap=min_gap, confidence=conf)
     log.seconds = time.perf_counter() - t0
     model.meta["training"] = {
         "epochs": len(log.epochs),

@@ -228,8 +228,8 @@ def verify_machine(sf: ShieldFile, mm: MealyMachine) -> list | None:
         out_edges.setdefault(e[0], []).append(e)
     parent: dict[int, tuple[int, int, int] | None] = {0: None}
 
-    def trace(n: int, last: tuple, why: str) -> list[tuple]:
-        steps = [last]
+    def trace(n: int, last: tuple, why: str) -> list[tuple | str]:
+        steps: list[tuple | str] = [last]
         while parent[n] is not None:
             src, inp, out = parent[n]  # type: ignore[misc]
             t, cells = mm.states[src]

@@ -33,7 +33,7 @@ ABS = ParticleAbstraction(PHYS, BATCH, extent=12.0)
 def _sample(rng: np.random.Generator, m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positions (pairs at exactly the clearance distance, else far apart), velocities
     and actions, with cell edges and exact zeros mixed in."""
-    hp, hv, vmax = m.hp, m.hv, m.nv * m.hv
+    hp, hv, vmax = m.hp, m.hv, m.velocity_top()
     pos = np.zeros((BATCH, 2))
     for p in range(BATCH // 2):
         base = np.array([(p % 8) * 2.5 - 10.0, (p // 8) * 2.5 - 10.0])
@@ -47,10 +47,11 @@ def _sample(rng: np.random.Generator, m) -> tuple[np.ndarray, np.ndarray, np.nda
     vel = rng.uniform(-vmax, vmax, (BATCH, 2))
     kind = rng.integers(0, 5, (BATCH, 2))
     vel[kind == 0] = 0.0  # exactly at rest on that axis
-    edges = np.round(vel / hv) * hv
-    vel[kind == 1] = np.clip(edges, -vmax, vmax)[kind == 1]  # on a velocity cell edge
-    small = rng.uniform(-hv, hv, (BATCH, 2))
-    vel[kind == 2] = small[kind == 2]  # slow
+    edges = m.velocity_edges(rng.integers(0, m.nv + 1, (BATCH, 2)))
+    edges *= rng.choice([-1.0, 1.0], (BATCH, 2))
+    vel[kind == 1] = edges[kind == 1]  # on a velocity cell edge (the fine ones near rest too)
+    small = rng.uniform(-hv, hv, (BATCH, 2)) * np.exp2(-rng.uniform(0, 12, (BATCH, 2)))
+    vel[kind == 2] = small[kind == 2]  # slow, down to all but at rest
     acts = rng.integers(0, len(m.actions), BATCH)
     gaps = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
     np.fill_diagonal(gaps, np.inf)
@@ -66,7 +67,8 @@ def _check(world, ab, pos, vel, acts) -> None:
         ux, uy = _DIRECTION[int(acts[i])]
         a.action.u = np.array([ux, uy], dtype=float) * PHYS.accel
         a.action.c = np.zeros(world.dim_c)
-        world.braking[i] = acts[i] == BRAKE
+        if hasattr(world, "braking"):
+            world.braking[i] = acts[i] == BRAKE
     before = ab.abstract((pos, vel))
     world.step()
     after = ab.abstract(
@@ -91,13 +93,32 @@ def test_concrete_successor_is_an_abstract_successor(seed):
     _check(WORLD, ABS, *_sample(rng, ABS.model))
 
 
+def test_sound_without_the_brake_with_cells_halving_toward_rest():
+    """mpe2's standard world (no brake): 5 actions, and six velocity cells in
+    ``(0, h_v]`` (the no-brake default), the smallest ``(0, h_v / 32]``."""
+    world = Spread().make_world(BATCH)
+    world.landmarks = []
+    for a in world.agents:
+        a.state.c = np.zeros(world.dim_c)
+    ab = ParticleAbstraction(PHYS, BATCH, extent=12.0, brake=False)
+    assert ab.model.rest_cells == 6 and ab.model.actions == (0, 1, 2, 3, 4)
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        _check(world, ab, *_sample(rng, ab.model))
+
+
 def test_sound_without_contact_forces_and_at_other_resolutions():
     world, phys = _world(collide=False)
     assert phys.disturbance(0.01) == 0.0
     rng = np.random.default_rng(7)
-    for hp, hv in ((0.05, 0.25), (0.03, 0.1), (0.1, 0.5)):
+    for hp, hv, rest in ((0.05, 0.25, 1), (0.03, 0.1, 3), (0.1, 0.5, 1), (0.05, 0.25, 10)):
         ab = ParticleAbstraction(
-            phys, BATCH, position_resolution=hp, velocity_resolution=hv, extent=12.0
+            phys,
+            BATCH,
+            position_resolution=hp,
+            velocity_resolution=hv,
+            extent=12.0,
+            rest_cells=rest,
         )
         for _ in range(10):
             _check(world, ab, *_sample(rng, ab.model))
@@ -141,6 +162,88 @@ def test_explicit_and_symbolic_views_agree():
         val = ab.valuation(s)
         cube = ctx.cube(val)
         assert ((cube & safe) != ctx.bdd.false) == ab.is_safe(s)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(
+    rest=st.integers(1, 12),
+    hv=st.sampled_from([0.25, 0.1, 0.5, 0.3]),
+    vs=st.lists(
+        st.one_of(
+            st.floats(-3.0, 3.0),
+            st.floats(-1e-3, 1e-3),
+            st.integers(-20, 20).map(float),  # indices: mapped onto cell edges below
+        ),
+        min_size=1,
+        max_size=20,
+    ),
+)
+def test_velocity_cells_partition_the_line(rest, hv, vs):
+    """The velocity cells: every speed lies in the closed hull of its cell (on an edge
+    float rounding may pick either neighbour, both hulls hold it), scalar and array
+    versions agree, the cells tile ``(0, top]`` edge to edge, halving toward rest below
+    ``h_v`` and ``h_v`` wide above."""
+    ab = ParticleAbstraction(PHYS, 2, velocity_resolution=hv, rest_cells=rest, brake=False)
+    m = ab.model
+    assert m.rest_cells == rest and m.velocity_edge(rest) == hv
+    for j in range(1, m.nv + 1):
+        lo, hi = m.velocity_interval(j)
+        assert lo == m.velocity_edge(j - 1) and 0 <= lo < hi
+        assert m.velocity_interval(-j) == (-hi, -lo)
+        if j > rest:
+            assert hi - lo == pytest.approx(hv)
+        else:  # halving toward rest, exactly
+            assert hi == 2 * lo if j > 1 else hi == hv / 2 ** (rest - 1)
+    values = [m.velocity_edge(int(abs(v))) * np.sign(v) if v == int(v) else v for v in vs]
+    cells = m.velocity_cells_of(np.array(values))
+    for v, c in zip(values, cells, strict=True):
+        assert c == m.velocity_cell(v)
+        iv = m.velocity_interval(int(c))
+        assert (iv is None) == (v == 0)
+        if iv is not None:  # the closed hull (what the successors are computed on)
+            assert iv[0] <= v <= iv[1] and (iv[0] >= 0) == (v > 0)
+
+
+def test_rest_cells_default_and_bad_values():
+    assert ParticleAbstraction(PHYS, 2).model.rest_cells == 1
+    assert ParticleAbstraction(PHYS, 2, brake=False).model.rest_cells == 6
+    for bad in (0, 31, 2.0, True):
+        with pytest.raises(ShieldError, match="rest_cells must be an integer in 1..30"):
+            ParticleAbstraction(PHYS, 2, rest_cells=bad)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**32 - 1), brake=st.booleans())
+def test_savable_is_safe_and_every_pair_in_the_fallback_invariant(seed, brake):
+    """:meth:`ParticleAbstraction.savable` against its definition pair by pair (no quick
+    test), on states at rest and moving; with the brake, at rest it is safety itself."""
+    from mbds_formal.envs.particle_abstraction import PairwiseTables
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 7))
+    ab = ParticleAbstraction(PHYS, n, brake=brake, horizon=25)
+    m = ab.model
+    moving = rng.random() < 0.5
+    s = tuple(
+        (
+            int(rng.integers(-16, 16)),
+            int(rng.integers(-16, 16)),
+            int(rng.integers(-m.nv, m.nv + 1)) if moving else 0,
+            int(rng.integers(-m.nv, m.nv + 1)) if moving else 0,
+        )
+        for _ in range(n)
+    )
+    tables = PairwiseTables(m, 1, terminal=True, horizon=25)
+    want = ab.is_safe(s) and all(
+        tables.brake_invariant(
+            (s[j][0] - s[i][0], s[j][1] - s[i][1]), (s[i][2], s[i][3]), (s[j][2], s[j][3])
+        )
+        for i in range(n)
+        for j in range(i + 1, n)
+    )
+    assert ab.savable(s) == want
+    if brake and not moving:
+        assert ab.savable(s) == ab.is_safe(s)
 
 
 @pytest.mark.parametrize(

@@ -107,8 +107,26 @@ def test_reset_resamples_overlapping_starts_and_counts_them():
     env.reset(seed=3)
     assert np.array_equal(a, env.concrete_state()[0])
     tight = spread_v0.parallel_env(N=30, max_resamples=2)
-    with pytest.raises(ExperimentError, match="no safe start state"):
+    with pytest.raises(ExperimentError, match="no savable start state"):
         tight.reset(seed=0)
+
+
+def test_starts_without_the_brake_are_savable_also_under_a_learned_abstraction():
+    """Without the brake a start is drawn until every pair satisfies the coasting
+    fallback's invariant (more than safety: pairs at rest need a cell or two more), and
+    by the given abstraction even where another one replaces ``env.abstraction``, so
+    every method starts alike."""
+    env = spread_v0.parallel_env(N=6, brake=False)
+    given = env.abstraction
+    starts = []
+    for seed in range(5):
+        env.reset(seed=seed)
+        assert given.savable(env.abstract_state())
+        starts.append(env.concrete_state()[0])
+    env.abstraction = None  # what a learned abstraction would do: the starts do not read it
+    for seed in range(5):
+        env.reset(seed=seed)
+        assert np.array_equal(env.concrete_state()[0], starts[seed])
 
 
 def test_concrete_and_abstract_state():

@@ -312,6 +312,33 @@ def test_safe_shaping_charges_collisions_and_the_shield_prevents_them():
     assert sum(s.interventions for s in shielded) > 0
 
 
+def test_idle_counts_are_the_stay_and_brake_proposals_and_executions(monkeypatch):
+    """``proposed_idle`` / ``executed_idle`` against the joint actions themselves,
+    recorded around the shield's ``step``."""
+    from mbds_formal.shields.dynamic import DynamicShielding
+
+    real = DynamicShielding.step
+    seen: list[tuple[tuple, tuple]] = []
+
+    def spy(self, state, proposed):
+        executed, replaced = real(self, state, proposed)
+        seen.append((tuple(proposed), tuple(executed)))
+        return executed, replaced
+
+    monkeypatch.setattr(DynamicShielding, "step", spy)
+    for brake in (True, False):
+        seen.clear()
+        stats = train("ddpg+ds", "spread", 4, 0, 2, config=tiny("ddpg"), brake=brake)
+        idle = {0, 5} if brake else {0}
+        assert sum(s.proposed_idle for s in stats) == sum(
+            sum(a in idle for a in p) for p, _ in seen
+        )
+        assert sum(s.executed_idle for s in stats) == sum(
+            sum(a in idle for a in e) for _, e in seen
+        )
+        assert all(0 <= s.proposed_idle <= 4 * s.steps for s in stats)
+
+
 def test_a_shield_without_a_safe_action_does_not_stop_training(monkeypatch):
     from mbds_formal.shields.dynamic import DynamicShielding
 

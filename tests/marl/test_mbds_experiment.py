@@ -21,6 +21,7 @@ TINY = [
     "--task", "spread", "--agents", "3", "--methods", "maddpg+mbds,maddpg+safe",
     "--seeds", "2", "--episodes", "1", "--test-runs", "2",
     "--batch-size", "16", "--warmup", "32", "--update-every", "10", "--quiet",
+    "--coverage-transitions", "3000",
 ]  # fmt: skip
 
 
@@ -92,6 +93,14 @@ def test_the_experiment_runs_and_its_numbers_come_from_the_episodes(model, tmp_p
     assert r.returncode == 0, r.stderr
     text = (tmp_path / "mbds.md").read_text()
     assert "safety rate" in text and (tmp_path / "mbds" / "safety.png").is_file()
+    # the model's coverage on fresh rollouts at the sweep's N, recomputed here
+    from mbds_formal.models.check import coverage
+    from mbds_formal.models.files import load_model
+
+    (rec,) = meta["coverage"]
+    again = coverage(load_model(model), "spread", 3, 3000)
+    assert rec == again.to_json() and rec["agents"] == 3 and rec["transitions"] >= 3000
+    assert f"| spread | 3 | {again.n} of {again.transitions} | {again.rate:.4f}" in text
 
 
 @pytest.mark.parametrize(
@@ -100,6 +109,8 @@ def test_the_experiment_runs_and_its_numbers_come_from_the_episodes(model, tmp_p
         (["--model", "spreadx"], "TASK=FILE"),
         (["--model", "adversary=m.pt"], "TASK=FILE"),
         (["--delta", "1.5"], "(0, 1)"),
+        (["--confidence", "1"], "(0, 1)"),
+        (["--coverage-transitions", "-5"], ">= 0"),
         (["--methods", "maddpg+cbf"], "maddpg+cbf"),
         (["--model", "spread=missing.pt"], "missing.pt"),
     ],

@@ -79,7 +79,11 @@ def test_collect_train_check(files, capsys):
     assert "coverage:" in out and "Clopper-Pearson" in out and "PASS" in out
     side = json.loads(files["model"].with_suffix(".pt.json").read_text())
     assert side["calibration"]["delta"] == 0.05
-    assert side["resolution"] == {"position_resolution": 0.05, "velocity_resolution": 0.25}
+    assert side["resolution"] == {
+        "position_resolution": 0.05,
+        "velocity_resolution": 0.25,
+        "velocity_rest_cells": 6,
+    }
 
 
 def _one_line(code: int, err: str) -> None:

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mbds_formal.errors import ModelError
 from mbds_formal.models.collect import collect
@@ -40,6 +42,59 @@ def test_too_few_points_are_refused():
     with pytest.raises(ModelError, match=r"too few for delta = 0.01.*n >= 99"):
         calibrate(np.ones((98, 4)), np.ones(4), 0.01)
     calibrate(np.ones((99, 4)), np.ones(4), 0.01)  # 99 is enough
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(
+    n=st.integers(1, 3000),
+    delta=st.sampled_from([0.01, 0.05, 0.1, 0.2]),
+    conf=st.sampled_from([0.5, 0.9, 0.95, 0.99]),
+)
+def test_training_conditional_rank_is_the_smallest_that_reaches_the_confidence(n, delta, conf):
+    """Against the definition by exact summation: ``P(C >= 1 - delta)`` for the ``k``-th
+    order statistic of ``n`` uniforms is ``P(Binomial(n, 1 - delta) <= k - 1)``, summed
+    here term by term in rationals; the rank is the first ``k`` where it reaches
+    ``conf`` (``n + 1`` if none)."""
+    from fractions import Fraction
+
+    k = conformal_rank(n, delta, conf)
+    p = 1 - Fraction(delta)
+    if n > 400:  # exact sums get slow; check the two neighbours with scipy's survival form
+        from scipy.stats import binom
+
+        assert k == n + 1 or binom.cdf(k - 1, n, float(p)) >= conf
+        assert k == 1 or binom.cdf(k - 2, n, float(p)) < conf
+        return
+    cdf, ks = Fraction(0), []
+    for j in range(n + 1):
+        cdf += math.comb(n, j) * p**j * (1 - p) ** (n - j)
+        ks.append(cdf)  # ks[j] = P(B <= j)
+    want = next((j + 1 for j in range(n + 1) if ks[j] >= Fraction(conf)), n + 1)
+    # the binary search runs on floats: allow it to stop one early or late only where the
+    # exact value is within float rounding of the confidence
+    if k != want:
+        j = min(k, want) - 1
+        assert abs(float(ks[j]) - conf) < 1e-9
+
+
+def test_training_conditional_calibration_covers_more_and_is_recorded():
+    rng = np.random.default_rng(3)
+    r = rng.normal(0, 1, (30_000, 4))
+    marginal = calibrate(r, np.ones(4), 0.01)
+    pac = calibrate(r, np.ones(4), 0.01, confidence=0.95)
+    assert pac.confidence == 0.95 and marginal.confidence is None
+    assert pac.score_quantile > marginal.score_quantile
+    assert conformal_rank(30_000, 0.01, 0.95) == int(pac.covered(np.zeros_like(r), r).sum())
+    back = Calibration.from_json(pac.to_json(), "m.pt.json")
+    assert back == pac
+    old = marginal.to_json()
+    del old["confidence"]  # a file from before the field: marginal
+    assert Calibration.from_json(old, "m.pt.json") == marginal
+    with pytest.raises(ModelError, match="too few for delta = 0.01 at confidence 0.99"):
+        calibrate(np.ones((99, 4)), np.ones(4), 0.01, confidence=0.99)
+    for bad in (0.0, 1.0, 2.0, "x"):
+        with pytest.raises(ModelError, match="confidence must be"):
+            calibrate(r, np.ones(4), 0.01, confidence=bad)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("delta", [0.0, 1.0, -0.1, 1.5, float("nan"), "x"])

@@ -53,7 +53,11 @@ def test_round_trip_gives_identical_predictions(saved: Path, learned: LearnedMod
     np.testing.assert_array_equal(hi, hi0)
     assert back.calibration == learned.calibration
     assert back.model.config == learned.model.config
-    assert back.meta["resolution"] == {"position_resolution": 0.1, "velocity_resolution": 0.5}
+    assert back.meta["resolution"] == {
+        "position_resolution": 0.1,
+        "velocity_resolution": 0.5,
+        "velocity_rest_cells": 6,
+    }
     assert back.meta["data_sha256"] == learned.meta["data_sha256"]
     side = json.loads(sidecar_path(saved).read_text())
     assert side["architecture"]["hidden"] == [16, 8]

@@ -20,6 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mbds_formal.envs import spread_v0
+from mbds_formal.envs.particle_abstraction import ParticleAbstraction
 from mbds_formal.errors import ExperimentError, ShieldError
 from mbds_formal.models.abstraction import LearnedAbstraction, LearnedCellModel
 
@@ -93,8 +94,8 @@ def test_velocity_domain_is_invariant_and_near_the_terminal_speed(learned) -> No
     # the oracle has no contact forces: its terminal speed is accel dt / (m damping) = 2.0;
     # the learned square holds it, inflated by the radius, and not much more
     vmax = env.physics.accel * env.physics.dt / env.physics.mass / env.physics.damping
-    assert (n - 1) * m.hv < vmax + 0.02 / env.physics.damping + m.hv
-    assert n * m.hv >= vmax
+    assert m.velocity_edge(n - 1) < vmax + 0.02 / env.physics.damping + m.hv
+    assert m.velocity_top() >= vmax
 
 
 def test_dynamic_scheme_runs_on_the_learned_abstraction() -> None:
@@ -255,9 +256,14 @@ def test_the_trained_tables_are_about_as_tight_as_the_given_ones(trained) -> Non
     radius about 0.045): 0.29 cells on average, 26% wider by one cell, none by more than
     3; with the 100k-transition model of ``docs/models.md`` (radius 0.007) none of the
     1805 is wider. Plain interval propagation instead of the mean-value form gives about
-    22 cells on average: the bound below fails at once if the bounds get loose."""
-    _lm, env, ab, _one = trained
-    given = env.abstraction.model
+    22 cells on average: the bound below fails at once if the bounds get loose.
+
+    Counted on uniform velocity cells (``rest_cells=1``): the default's cells halving
+    toward rest are far narrower than this small model's radius, so a count of cells
+    there measures the radius, not the bounds."""
+    lm, env, _ab, _one = trained
+    given = ParticleAbstraction(env.physics, 3, brake=False, rest_cells=1).model
+    ab = LearnedAbstraction(lm, env.physics, 3, rest_cells=1)
     width = lambda t: (t[0][1] - t[0][0]) + (t[1][1] - t[1][0])  # noqa: E731
     extra = np.array([width(ab.model.vsucc[k]) - width(given.vsucc[k]) for k in given.vsucc])
     assert ab.model.nv <= given.nv + 1
@@ -305,3 +311,17 @@ def test_simulate_with_a_learned_model(trained, tmp_path, capsys) -> None:
         code, _out, err = run(capsys, "simulate", *args, "--trace", tmp_path / "x.jsonl")
         assert code == 2 and words in err and len(err.strip().splitlines()) == 1, err
         assert not (tmp_path / "x.jsonl").exists()
+
+
+def test_coast_bench_shields_over_the_learned_abstraction(trained) -> None:
+    """``mbds bench coast --model``: the learned rows run from the same savable starts
+    as the given abstraction's (the starts never read the learned abstraction)."""
+    from mbds_formal.bench.coast import run_coast_bench
+
+    lm = trained[0]
+    rows = run_coast_bench((3,), episodes=1, proposals=("random",), model=lm, model_name="m.pt")
+    learned = [r for r in rows if r.config.startswith("learned (m.pt)")]
+    given = [r for r in rows if r.config == "halving, savable starts" and r.scheme == "fallback"]
+    assert len(learned) == len(given) == 1
+    assert learned[0].episodes == 1 and learned[0].steps == 25
+    assert learned[0].redraws == given[0].redraws

@@ -175,3 +175,35 @@ def test_the_coast_fallback_never_dead_ends_where_the_plain_game_does():
     failed, collisions, fallbacks = _episodes(8, True, 6, "adversarial")
     assert (failed, collisions) == (0, 0)
     assert fallbacks > 0
+
+
+def test_coast_bench_rows_count_what_the_runs_did(tmp_path, capsys):
+    """``mbds bench coast`` on one episode at N = 4: every configuration and scheme has
+    its row; the fallback rows never stop an episode and the physics sees no collision;
+    the halving cells' rows start from the same states as the uniform ones (safe starts)
+    and the savable rows redraw at least as often; ``--write`` replaces its section."""
+    from mbds_formal.bench.coast import CONFIGS, run_coast_bench
+    from tests.cli.helpers import run
+
+    rows = run_coast_bench((4,), episodes=2)
+    assert len(rows) == (len(CONFIGS) + 1) * 2
+    for r in rows:
+        assert r.episodes == 2 and 0 <= r.episodes_coasting <= 2
+        if r.scheme == "fallback":
+            assert r.stopped == 0 and r.collisions == 0
+        else:
+            assert r.coasted == 0
+    by = {(r.config, r.scheme, r.proposals): r for r in rows}
+    for prop in ("random", "adversarial"):
+        uniform = by[("uniform, safe starts", "fallback", prop)]
+        halving = by[("halving, safe starts", "fallback", prop)]
+        savable = by[("halving, savable starts", "fallback", prop)]
+        assert uniform.redraws == halving.redraws <= savable.redraws
+    out = tmp_path / "bench.md"
+    out.write_text("# Benchmarks\n\n## Other\n\nkept\n")
+    code, text, _err = run(
+        capsys, "bench", "coast", "--episodes", "1", "--agents", "4", "--write", str(out)
+    )
+    assert code == 0 and "| halving, savable starts | plain game |" in text
+    doc = out.read_text()
+    assert "## Other\n\nkept" in doc and "## Coasting fallback (particle worlds" in doc
