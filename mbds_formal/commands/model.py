@@ -27,28 +27,23 @@ __all__ = ["add_parser", "run"]
 _TASKS = ("spread", "adversary")
 
 
-def _unit_interval(text: str) -> float:
+def _open_unit(text: str, what: str) -> float:
+    """``text`` as a number strictly between 0 and 1 (argparse's error names ``what``)."""
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not 0.0 < v < 1.0:
-        raise argparse.ArgumentTypeError(
-            f"{text} is not in (0, 1): delta is the miscoverage level (e.g. 0.01 for 99%)"
-        )
+        raise argparse.ArgumentTypeError(f"{text} is not in (0, 1): {what}")
     return v
+
+
+def _unit_interval(text: str) -> float:
+    return _open_unit(text, "delta is the miscoverage level (e.g. 0.01 for 99%)")
 
 
 def _confidence(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0.0 < v < 1.0:
-        raise argparse.ArgumentTypeError(
-            f"{text} is not in (0, 1): the confidence is a probability (e.g. 0.95)"
-        )
-    return v
+    return _open_unit(text, "the confidence is a probability (e.g. 0.95)")
 
 
 def _hidden(text: str) -> tuple[int, ...]:

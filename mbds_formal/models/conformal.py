@@ -70,22 +70,25 @@ SCALE_FLOOR = 1e-12
 """Smallest per-dimension scale (a residual with zero spread on the training split)."""
 
 
+def _open_unit(value: Any, name: str, hint: str) -> float:
+    """``value`` as a float strictly between 0 and 1, else a :class:`ModelError` naming
+    ``name`` with ``hint``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ModelError(f"{name} must be a number in (0, 1), not {value!r}") from None
+    if not 0.0 < v < 1.0:
+        raise ModelError(f"{name} must be in (0, 1), not {value}: {hint}")
+    return v
+
+
 def check_delta(delta: float) -> float:
     """``delta`` as a float in ``(0, 1)``.
 
     Raises:
         ModelError: not a number strictly between 0 and 1.
     """
-    try:
-        d = float(delta)
-    except (TypeError, ValueError):
-        raise ModelError(f"delta must be a number in (0, 1), not {delta!r}") from None
-    if not 0.0 < d < 1.0:
-        raise ModelError(
-            f"delta must be in (0, 1), not {delta}: the coverage level is 1 - delta "
-            "(e.g. --delta 0.01 for 99%)"
-        )
-    return d
+    return _open_unit(delta, "delta", "the coverage level is 1 - delta (e.g. --delta 0.01 for 99%)")
 
 
 def check_confidence(confidence: float | None) -> float | None:
@@ -96,17 +99,12 @@ def check_confidence(confidence: float | None) -> float | None:
     """
     if confidence is None:
         return None
-    try:
-        c = float(confidence)
-    except (TypeError, ValueError):
-        raise ModelError(f"confidence must be a number in (0, 1), not {confidence!r}") from None
-    if not 0.0 < c < 1.0:
-        raise ModelError(
-            f"confidence must be in (0, 1), not {confidence}: it is the probability, over "
-            "the calibration draw, that the model's coverage is at least 1 - delta "
-            "(e.g. --confidence 0.95)"
-        )
-    return c
+    return _open_unit(
+        confidence,
+        "confidence",
+        "it is the probability, over the calibration draw, that the model's coverage is at "
+        "least 1 - delta (e.g. --confidence 0.95)",
+    )
 
 
 def conformal_rank(n: int, delta: float, confidence: float | None = None) -> int:
