@@ -170,7 +170,9 @@ def _mbds(args: argparse.Namespace, results: list, meta: dict) -> int:
         figs = doc.with_suffix("")
         figs.mkdir(parents=True, exist_ok=True)
         atomic_write(safety_figure(results), figs / "safety.png")
-        atomic_write(mbds_doc(results, meta, f"{figs.name}/safety.png", str(args.dir)), doc)
+        atomic_write(
+            mbds_doc(results, meta, f"{figs.name}/safety.png", str(args.dir), str(doc)), doc
+        )
     text = mbds_summary(results)
     write_output(text if text.endswith("\n") else text + "\n", args.output)
     return 0

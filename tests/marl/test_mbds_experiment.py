@@ -135,15 +135,18 @@ def test_model_flags_are_refused_on_the_table_1_experiment(tmp_path) -> None:
     assert r.returncode == 2 and "mbds experiment mbds" in r.stderr
 
 
-def test_the_committed_results_doc_is_what_the_report_writes(tmp_path) -> None:
-    """docs/results/mbds.md is re-derived from docs/results/mbds/ (results.json and
-    episodes.csv) by ``mbds report``: every number and verdict in it comes from there."""
+@pytest.mark.parametrize("name", ["mbds", "mbds-p0"])
+def test_the_committed_results_doc_is_what_the_report_writes(tmp_path, name) -> None:
+    """docs/results/mbds.md (penalty 1) and mbds-p0.md (penalty 0) are re-derived from
+    their folders (results.json and episodes.csv) by ``mbds report``: every number and
+    verdict in them comes from there."""
     from tests.conftest import REPO
 
-    folder = REPO / "docs" / "results" / "mbds"
-    doc = tmp_path / "mbds.md"
-    r = _mbds("report", "docs/results/mbds", "--doc", str(doc), cwd=REPO)
+    folder = REPO / "docs" / "results" / name
+    doc = tmp_path / f"{name}.md"
+    r = _mbds("report", f"docs/results/{name}", "--doc", str(doc), cwd=REPO)
     assert r.returncode == 0, r.stderr
-    want = (REPO / "docs" / "results" / "mbds.md").read_text()
-    assert doc.read_text() == want.replace("](mbds/", f"]({doc.with_suffix('').name}/")
+    want = (REPO / "docs" / "results" / f"{name}.md").read_text()
+    got = doc.read_text().replace(f"--doc {doc}`", f"--doc docs/results/{name}.md`")
+    assert got == want
     assert (folder / "safety.png").is_file()
