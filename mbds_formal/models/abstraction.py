@@ -110,6 +110,11 @@ _MAX_VCELLS = 64
 """The velocity domain search gives up beyond this many cells per sign (the given
 abstraction needs 9 at its default resolution)."""
 
+#: The wider candidates for an invariant velocity box that :meth:`LearnedCellModel.coast_tail`
+#: tries, as fractions of the converged box's width added each way, once the boxes stop
+#: growing with none found at an eighth.
+_WIDER = (0.25, 0.5, 1.0, 2.0, 4.0)
+
 
 def mean_value_boxes(
     world: Any, lo: np.ndarray, hi: np.ndarray, a: np.ndarray
@@ -286,8 +291,11 @@ class LearnedCellModel(CellModel):
         decay to sum, so the horizon (the episode's length) sets the settle box. At each
         step the box widened by an eighth each way is tried as ``B`` (it holds the box,
         so every later velocity); the box is followed while it shrinks by 2% a step or
-        more, and the tail settles at the smallest invariant ``B`` seen; ``None`` if none
-        is found in :data:`_COAST_STEPS` steps."""
+        more, and the tail settles at the smallest invariant ``B`` seen. Where the boxes
+        converge with none found (the network's interval bounds expand about as much as
+        the dynamics damp, near rest), the converged box widened by each of :data:`_WIDER`
+        is tried once. ``None`` if no invariant box is found in :data:`_COAST_STEPS`
+        steps."""
         key = (rx, ry, horizon)
         if key in self._coasts:
             return self._coasts[key]
@@ -302,6 +310,7 @@ class LearnedCellModel(CellModel):
         entries: list[tuple[Range, Range]] = [((0, 0), (0, 0))]
         best: tuple[int, np.ndarray, np.ndarray, np.ndarray, int] | None = None
         zero = np.zeros(1, np.int64)
+        tried_wider = False
         for n in range(_COAST_STEPS):
             # a candidate invariant box: this step's box widened by an eighth each way
             w = 0.125 * (hi - lo) + 1e-6
@@ -312,6 +321,19 @@ class LearnedCellModel(CellModel):
                     best = (n, clo, chi, disp.copy(), len(entries))
             nlo, nhi = self._box_bounds(self._boxes, lo[None], hi[None], zero)
             nlo, nhi = nlo[0, 2:], nhi[0, 2:]
+            grown = np.max(np.abs(nlo - lo) + np.abs(nhi - hi))
+            if best is None and not tried_wider and n > 0 and grown <= 0.02 * np.max(hi - lo):
+                # the boxes converged with no invariant widening by an eighth: where the
+                # network's interval bounds expand about as much as the dynamics damp (near
+                # rest), only a wider box is mapped into itself; try wider ones, once
+                tried_wider = True
+                for f in _WIDER:
+                    w = f * (hi - lo) + 1e-6
+                    clo, chi = lo - w, hi + w
+                    slo, shi = self._box_bounds(self._boxes, clo[None], chi[None], zero)
+                    if np.all(slo[0, 2:] >= clo) and np.all(shi[0, 2:] <= chi):
+                        best = (n, clo, chi, disp.copy(), len(entries))
+                        break
             if best is not None and np.max(nhi - nlo) > 0.98 * np.max(hi - lo):
                 break  # no longer shrinking: the best invariant box will not improve
             disp = disp + np.stack([lo, hi], axis=1) * dt

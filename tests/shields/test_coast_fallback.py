@@ -207,3 +207,70 @@ def test_coast_bench_rows_count_what_the_runs_did(tmp_path, capsys):
     assert code == 0 and "| halving, savable starts | plain game |" in text
     doc = out.read_text()
     assert "## Other\n\nkept" in doc and "## Coasting fallback (particle worlds" in doc
+
+
+class _LooseOracle:
+    """A model whose interval bounds are loose the way a network's are near rest: a box
+    of half-width ``h`` around ``c`` maps to half-width ``0.75 h + 0.25 h0 (1 - e^(-h/h0))
+    + e`` (as wide as the box itself for small boxes, damped for wide ones) around
+    ``0.75 c + b - k h`` (wider boxes shift), as the adversary world model of the
+    2026-12-23 model-based experiment did (356 of its 841 velocity cells had no tail).
+    Its boxes from rest converge with no invariant box an eighth wider; only a wider one
+    is mapped into itself."""
+
+    H0, E, B, K = 0.05, 0.0, 0.0002, 0.1
+
+    def __init__(self, physics) -> None:
+        self.p = physics
+
+    def image(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c, h = (lo + hi) / 2, (hi - lo) / 2
+        half = 0.75 * h + 0.25 * self.H0 * (1 - np.exp(-h / self.H0)) + self.E
+        mid = 0.75 * c + self.B - self.K * h
+        return mid - half, mid + half
+
+    def predict_boxes(self, lo: np.ndarray, hi: np.ndarray, a: np.ndarray):
+        vlo, vhi = self.image(lo, hi)
+        dt = self.p.dt
+        return np.concatenate([lo * dt, vlo], axis=1), np.concatenate([hi * dt, vhi], axis=1)
+
+
+def test_learned_coast_tails_end_where_only_a_wide_box_is_invariant(monkeypatch):
+    """From rest, the loose model's boxes converge with no invariant box an eighth wider
+    (without the wider candidates the tail does not end, and dynamic shielding groups the
+    agent with every other); with them the tail ends, and it holds every coast whose
+    velocities the model's bounds cover (sampled)."""
+    import mbds_formal.models.abstraction as ma
+
+    radius = np.array([1e-6, 1e-6, 0.001, 0.001])
+    oracle = _LooseOracle(PHYS)
+
+    def cells():
+        return ma.LearnedCellModel(
+            oracle.predict_boxes,
+            radius,
+            n_actions=5,
+            physics=PHYS,
+            position_resolution=0.05,
+            velocity_resolution=0.25,
+            clearance=0.01,
+            splits=1,  # the looseness is the model's own, not split away
+        )
+
+    with monkeypatch.context() as m:
+        m.setattr(ma, "_WIDER", ())
+        assert cells().coast_tail((0, 0), (0, 0), 25) is None
+    model = cells()
+    tail = model.coast_tail((0, 0), (0, 0), 25)
+    assert tail is not None
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        x = rng.uniform(0, 1, 2) * model.hp
+        start = np.floor(x / model.hp)
+        v = np.zeros(2)
+        for n in range(1, 26):
+            x = x + v * PHYS.dt
+            lo, hi = oracle.image(v[None], v[None])
+            v = rng.uniform(lo[0] - radius[2:], hi[0] + radius[2:])
+            off = tuple(int(c) for c in np.floor(x / model.hp) - start)
+            assert _inside(off, tail[min(n, len(tail) - 1)]), (n, off, tail)
