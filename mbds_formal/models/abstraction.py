@@ -310,13 +310,20 @@ class LearnedCellModel(CellModel):
         entries: list[tuple[Range, Range]] = [((0, 0), (0, 0))]
         best: tuple[int, np.ndarray, np.ndarray, np.ndarray, int] | None = None
         zero = np.zeros(1, np.int64)
+
+        def widened(f: float) -> tuple[np.ndarray, np.ndarray, bool]:
+            """The box widened by ``f`` of its width each way, and whether the model maps
+            it into itself."""
+            w = f * (hi - lo) + 1e-6
+            clo, chi = lo - w, hi + w
+            slo, shi = self._box_bounds(self._boxes, clo[None], chi[None], zero)
+            return clo, chi, bool(np.all(slo[0, 2:] >= clo) and np.all(shi[0, 2:] <= chi))
+
         tried_wider = False
         for n in range(_COAST_STEPS):
             # a candidate invariant box: this step's box widened by an eighth each way
-            w = 0.125 * (hi - lo) + 1e-6
-            clo, chi = lo - w, hi + w
-            slo, shi = self._box_bounds(self._boxes, clo[None], chi[None], zero)
-            if np.all(slo[0, 2:] >= clo) and np.all(shi[0, 2:] <= chi):
+            clo, chi, invariant = widened(0.125)
+            if invariant:
                 if best is None or np.max(chi - clo) < np.max(best[2] - best[1]):
                     best = (n, clo, chi, disp.copy(), len(entries))
             nlo, nhi = self._box_bounds(self._boxes, lo[None], hi[None], zero)
@@ -328,10 +335,8 @@ class LearnedCellModel(CellModel):
                 # rest), only a wider box is mapped into itself; try wider ones, once
                 tried_wider = True
                 for f in _WIDER:
-                    w = f * (hi - lo) + 1e-6
-                    clo, chi = lo - w, hi + w
-                    slo, shi = self._box_bounds(self._boxes, clo[None], chi[None], zero)
-                    if np.all(slo[0, 2:] >= clo) and np.all(shi[0, 2:] <= chi):
+                    clo, chi, invariant = widened(f)
+                    if invariant:
                         best = (n, clo, chi, disp.copy(), len(entries))
                         break
             if best is not None and np.max(nhi - nlo) > 0.98 * np.max(hi - lo):

@@ -109,6 +109,22 @@ class _Oracle:
         return out_lo - pad, out_hi + pad
 
 
+def _learned_cells(boxes, radius, **kw):
+    """The learned cell tables of ``boxes`` at the given abstraction's resolutions."""
+    from mbds_formal.models.abstraction import LearnedCellModel
+
+    return LearnedCellModel(
+        boxes,
+        radius,
+        n_actions=5,
+        physics=PHYS,
+        position_resolution=0.05,
+        velocity_resolution=0.25,
+        clearance=0.01,
+        **kw,
+    )
+
+
 @settings(max_examples=200, deadline=None, derandomize=True)
 @given(
     st.lists(st.floats(-1.9, 1.9), min_size=2, max_size=2),
@@ -118,18 +134,10 @@ class _Oracle:
 def test_learned_coast_tails_hold_every_covered_coast(vel, frac, seed):
     """With a model whose transitions are covered (the oracle's next velocity moved by
     anything within the radius, at every step), the learned tail holds the coast."""
-    from mbds_formal.models.abstraction import LearnedCellModel
-
     radius = np.array([1e-6, 1e-6, 0.01, 0.01])
     if not hasattr(test_learned_coast_tails_hold_every_covered_coast, "cells"):
-        test_learned_coast_tails_hold_every_covered_coast.cells = LearnedCellModel(  # type: ignore[attr-defined]
-            _Oracle(PHYS).predict_boxes,
-            radius,
-            n_actions=5,
-            physics=PHYS,
-            position_resolution=0.05,
-            velocity_resolution=0.25,
-            clearance=0.01,
+        test_learned_coast_tails_hold_every_covered_coast.cells = _learned_cells(  # type: ignore[attr-defined]
+            _Oracle(PHYS).predict_boxes, radius
         )
     cells = test_learned_coast_tails_hold_every_covered_coast.cells  # type: ignore[attr-defined]
     rng = np.random.default_rng(seed)
@@ -246,16 +254,8 @@ def test_learned_coast_tails_end_where_only_a_wide_box_is_invariant(monkeypatch)
     oracle = _LooseOracle(PHYS)
 
     def cells():
-        return ma.LearnedCellModel(
-            oracle.predict_boxes,
-            radius,
-            n_actions=5,
-            physics=PHYS,
-            position_resolution=0.05,
-            velocity_resolution=0.25,
-            clearance=0.01,
-            splits=1,  # the looseness is the model's own, not split away
-        )
+        # splits=1: the looseness is the model's own, not split away
+        return _learned_cells(oracle.predict_boxes, radius, splits=1)
 
     with monkeypatch.context() as m:
         m.setattr(ma, "_WIDER", ())
