@@ -63,7 +63,7 @@ from typing import Any
 import numpy as np
 
 from mbds_formal.errors import ExperimentError
-from mbds_formal.marl.mpe_experiment import MpeRunResult, _groups, _ms, idle_share
+from mbds_formal.marl.mpe_experiment import MpeRunResult, _groups, _ms, idle_share, penalties
 from mbds_formal.marl.results import ALPHA, welch
 
 __all__ = [
@@ -502,11 +502,6 @@ def _largest_gap(rows: Sequence[Mapping[str, Any]]) -> tuple[float, str] | None:
     return max(gaps) if gaps else None
 
 
-def _penalties(results: Sequence[MpeRunResult]) -> str:
-    """The penalties p of the runs, as the doc names them (``1``, or ``0, 1``)."""
-    return ", ".join(sorted({f"{r.config.penalty:g}" for r in results}))
-
-
 def _reading(results: Sequence[MpeRunResult]) -> list[str]:
     """What the table says about the shields' failures and the model's cost, computed
     from it (no sentence here is fixed in advance)."""
@@ -574,7 +569,7 @@ def _reading(results: Sequence[MpeRunResult]) -> list[str]:
             + " (column *idle proposed / executed*). "
             + (
                 "At this budget the shielded learners learned to stand still (each replaced "
-                f"proposal cost them p = {_penalties(results)}; `--penalty 0` charges "
+                f"proposal cost them p = {penalties(results)}; `--penalty 0` charges "
                 "nothing for it): their safety rates are those of agents that hardly move, "
                 "their rewards those of "
                 "standing still, and the reward claims (D) compare standing still with "

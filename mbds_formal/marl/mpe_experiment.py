@@ -333,6 +333,11 @@ class MpeRunResult:
         return 1000.0 * secs / steps
 
 
+def penalties(results: Sequence[MpeRunResult]) -> str:
+    """The penalties p of the runs, as the docs name them (``1``, or ``0, 1``)."""
+    return ", ".join(sorted({f"{r.config.penalty:g}" for r in results}))
+
+
 def idle_share(rs: Sequence[MpeRunResult], which: str = "proposed") -> float:
     """The fraction of testing agent-steps of ``rs`` whose ``which`` (``proposed`` or
     ``executed``) action was idle, stay or brake (NaN where not recorded)."""
@@ -1426,7 +1431,7 @@ def mpe_doc(
         " preset (batch 256, warm-up 4 batches = 1024 transitions, one update per episode,"
         " everything else the original's) is what fits this budget "
         "(`mbds_formal/marl/mpe_experiment.py`, `BUDGETS`).",
-        f"- Penalty p = {', '.join(sorted({f'{r.config.penalty:g}' for r in results}))},"
+        f"- Penalty p = {penalties(results)},"
         f" look-ahead k = {', '.join(sorted({str(r.config.k) for r in results}))}, the brake"
         f" action {'on' if all(r.config.brake for r in results) else 'off in some runs'}."
         " The replay stores the *proposed* joint action with the penalised reward (why:"
