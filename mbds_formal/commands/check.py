@@ -14,6 +14,18 @@
    ``--max-states`` stops a search that grows too large.
 
 Exit 1 with a counterexample trace on a violation, 0 if there is none.
+
+A particle-world shield file (``mbds synth --env``;
+:mod:`mbds_formal.shields.particle_files`) is checked by
+:func:`~mbds_formal.shields.particle_files.verify`: every machine explored from its
+start over every proposal against the abstraction's explicit successors and collision
+predicate, rebuilt from the file (a learned abstraction from its model: ``--model``,
+default the recorded file name beside the shield file, with the recorded weights
+hash), and the terminal condition's definition: every output keeps every successor
+collision-free and every certified pair certified, which is what lets the shield
+recomputed there answer again (``docs/particles.md``). The closed loop past a
+machine's duration is not explored (the plane is unbounded): that argument stands in
+for it.
 """
 
 from __future__ import annotations
@@ -39,6 +51,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="explore at most this many closed-loop steps (default: the whole closed loop)",
     )
     p.add_argument(
+        "--model",
+        metavar="MODEL",
+        help="a particle shield file's world model (default: the file it records, beside it)",
+    )
+    p.add_argument(
         "--max-states",
         type=positive_int,
         default=1_000_000,
@@ -59,6 +76,12 @@ def run(args: argparse.Namespace) -> int:
     from mbds_formal.shields import files, mealy, schemes
     from mbds_formal.shields.check import explore_closed_loop
 
+    if _is_particle_file(args.file):
+        return _check_particles(args)
+    if args.model is not None:
+        raise FormatError(
+            "--model is for particle-world shield files (mbds synth --env)", file=args.file
+        )
     sf = files.load(args.file)
     if not sf.machines:
         raise FormatError("the shield file has no machines: nothing to check", file=args.file)
@@ -112,5 +135,59 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{sf.scheme} scheme: no violation in {scope}: {report.explored} closed-loop states, "
         f"{report.steps} shield steps, judged by {judged} ({dt:.1f} s)"
+    )
+    return 0
+
+
+def _is_particle_file(path: str) -> bool:
+    import json
+    from pathlib import Path
+
+    from mbds_formal.shields.particle_files import is_particle_file
+
+    p = Path(path)
+    if p.suffix == ".npz":
+        return False
+    try:
+        return is_particle_file(json.loads(p.read_text(encoding="utf-8")))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False  # the gridworld loader says what is wrong
+
+
+def _check_particles(args: argparse.Namespace) -> int:
+    from mbds_formal.commands.synth import particle_abstraction
+    from mbds_formal.shields import particle_files as pf
+
+    if args.depth is not None:
+        raise FormatError(
+            "--depth bounds the gridworld's closed-loop search; a particle shield file's "
+            "machines are checked whole: leave out --depth",
+            file=args.file,
+        )
+    sf = pf.load(args.file)
+    covered = sorted(a for mm in sf.machines for a in mm.group)
+    if covered != list(range(sf.agents)):
+        raise FormatError(
+            f"the machines cover agents {covered}, not every agent of 0..{sf.agents - 1} once",
+            file=args.file,
+        )
+    ab = particle_abstraction(sf, args.model, args.file)
+    for n, mm in enumerate(sf.machines):
+        found = pf.verify(sf, mm, ab)
+        if found is not None:
+            *steps, why = found
+            print(f"VIOLATION in machine {n} (agents {list(mm.group)}): {why}")
+            for t, cells, inp, out in steps:
+                move = "" if inp is None else f"  proposed {list(inp)} -> executed {list(out)}"
+                print(f"  t={t} {[list(c) for c in cells]}{move}")
+            return 1
+    states = sum(len(m.states) for m in sf.machines)
+    edges = sum(len(m.edges) for m in sf.machines)
+    kind = "learned" if sf.learned else "given"
+    terms = ", and every certified pair stays certified" if sf.terminal else ""
+    print(
+        f"{len(sf.machines)} machine(s), {states} state(s), {edges} edge(s): every proposal "
+        f"is answered with no collision in any successor{terms} (judged by the {kind} "
+        "abstraction's successors and collision predicate)"
     )
     return 0

@@ -4,6 +4,10 @@
 DOT, as ``mbds compile -d`` does for automata: to ``-o/--output``, or to stdout
 instead of the summary. ``--dot OUT`` (the older form) writes it to OUT beside
 the summary.
+
+A particle-world shield file (``mbds synth --env``) is summarized the same way: its
+setting, then per machine its states, edges and the proposals it replaces; its DOT
+nodes are ``t: [x, y, vx, vy] ..`` per agent.
 """
 
 from __future__ import annotations
@@ -41,6 +45,19 @@ def run(args: argparse.Namespace) -> int:
     if args.output and args.dot not in (None, "-"):
         raise MbdsError(f"--dot {args.dot} and -o {args.output}: give the DOT file once")
     target = args.output or args.dot
+    from mbds_formal.commands.check import _is_particle_file
+
+    if _is_particle_file(args.file):
+        from mbds_formal.shields import particle_files as pf
+
+        psf = pf.load(args.file)
+        if args.dot is not None and not 0 <= args.machine < len(psf.machines):
+            raise ShieldError(f"no machine {args.machine}: the file has {len(psf.machines)}")
+        if target != "-":
+            print(f"{args.file}: " + "\n".join(pf.summary(psf)))
+        if args.dot is not None:
+            write_output(pf.to_dot(psf, psf.machines[args.machine]), target)
+        return 0
     sf = files.load(args.file)
     if args.dot is not None and not 0 <= args.machine < len(sf.machines):
         raise ShieldError(f"no machine {args.machine}: the file has {len(sf.machines)}")

@@ -325,3 +325,36 @@ def test_coast_bench_shields_over_the_learned_abstraction(trained) -> None:
     assert len(learned) == len(given) == 1
     assert learned[0].episodes == 1 and learned[0].steps == 25
     assert learned[0].redraws == given[0].redraws
+
+
+def test_synth_and_check_with_a_learned_model(trained, tmp_path, capsys) -> None:
+    """``mbds synth --env spread --no-brake --model FILE``: the dynamic shields over the
+    learned abstraction as a shield file; ``mbds check`` rebuilds that abstraction from
+    the model beside the file (or ``--model``) and refuses another one."""
+    import json
+
+    from tests.cli.helpers import run
+
+    path = trained[0].save(tmp_path / "spread.pt")
+    out = tmp_path / "s.json"
+    code, text, err = run(
+        capsys, "synth", "--env", "spread", "--agents", "3", "--no-brake", "--model", path,
+        "--seed", "1", "-o", out,
+    )  # fmt: skip
+    assert code == 0, err
+    doc = json.loads(out.read_text())
+    assert doc["abstraction"]["kind"] == "learned"
+    assert doc["abstraction"]["model"]["file"] == "spread.pt"
+    code, text, err = run(capsys, "check", out)
+    assert code == 0 and "judged by the learned abstraction" in text, err
+    moved = tmp_path / "elsewhere"
+    moved.mkdir()
+    (moved / "s.json").write_text(out.read_text())
+    code, _text, err = run(capsys, "check", moved / "s.json")
+    assert code == 2 and "give the model with --model" in err, err
+    assert run(capsys, "check", moved / "s.json", "--model", path)[0] == 0
+    doc["abstraction"]["model"]["sha256"] = "0" * 64
+    (moved / "s.json").write_text(json.dumps(doc))
+    code, _text, err = run(capsys, "check", moved / "s.json", "--model", path)
+    assert code == 2 and "is not the one the shields were synthesized with" in err, err
+    assert len(err.strip().splitlines()) == 1
