@@ -56,6 +56,7 @@ def run_gr1_bench(
     timeout: float = 120.0,
     only: str | None = None,
     strategy: bool = True,
+    repeat: int = 1,
     on_row: Callable[[dict, int, int], None] | None = None,
 ) -> list[dict]:
     """Solve every ``*.slugsin`` in ``dir`` with each tool; one row per instance.
@@ -63,6 +64,11 @@ def run_gr1_bench(
     Row keys: ``instance``; per tool ``T`` in ``ours, omega, slugs``:
     ``T_verdict`` (``realizable``, ``unrealizable``, ``timeout``, ``error``,
     ``absent``, ``skipped``), ``T_win_s``, ``T_strategy_s``, ``T_peak_nodes``.
+    With ``repeat`` > 1 each of ours and omega runs that many times, one after
+    the other in fresh processes (ours, omega, ours, omega, ...), so that a slow
+    spell of the machine hits both: ``T_win_s`` and ``T_strategy_s`` are the
+    medians, ``T_win_s_runs`` the single runs, ``T_peak_nodes`` the largest.
+    A run that times out or fails makes the tool's cell that run's outcome.
     ``on_row(row, done, total)`` is called as each row completes (for progress).
     """
     files = sorted(Path(dir).glob("*.slugsin"), key=_natural)
@@ -73,10 +79,14 @@ def run_gr1_bench(
     rows = []
     for f in files:
         row: dict = {"instance": f.stem}
-        row.update(_prefix("ours", _run_worker("ours", f, timeout, strategy)))
-        if omega:
-            row.update(_prefix("omega", _run_worker("omega", f, timeout, strategy)))
-        else:
+        tools = ["ours", "omega"] if omega else ["ours"]
+        runs: dict[str, list[dict]] = {t: [] for t in tools}
+        for _ in range(repeat):
+            for t in tools:
+                runs[t].append(_run_worker(t, f, timeout, strategy))
+        for t in tools:
+            row.update(_prefix(t, _combine(runs[t])))
+        if not omega:
             row["omega_verdict"] = "skipped"
         if slugs_bin:
             row.update(_prefix("slugs", _run_slugs(slugs_bin, f, timeout)))
@@ -86,6 +96,35 @@ def run_gr1_bench(
         if on_row is not None:
             on_row(row, len(rows), len(files))
     return rows
+
+
+def _combine(runs: list[dict]) -> dict:
+    """Repeated runs of one tool on one instance as one result (medians)."""
+    import statistics
+
+    if len(runs) == 1:
+        return runs[0]
+    for r in runs:
+        if r.get("win_s") is None:
+            return r
+    verdicts = {r["verdict"] for r in runs}
+    if len(verdicts) > 1:
+        return {"verdict": "error", "error": f"verdicts differ between runs: {sorted(verdicts)}"}
+    strat = [r.get("strategy_s") for r in runs]
+    if any(isinstance(x, str) for x in strat):
+        strat_s: float | str | None = next(x for x in strat if isinstance(x, str))
+    elif any(x is None for x in strat):
+        strat_s = None
+    else:
+        strat_s = statistics.median(float(x) for x in strat if x is not None)
+    peaks = [r["peak_nodes"] for r in runs if r.get("peak_nodes") is not None]
+    return {
+        "verdict": runs[0]["verdict"],
+        "win_s": statistics.median(r["win_s"] for r in runs),
+        "win_s_runs": [r["win_s"] for r in runs],
+        "strategy_s": strat_s,
+        "peak_nodes": max(peaks) if peaks else None,
+    }
 
 
 def _prefix(tool: str, d: dict) -> dict:
@@ -263,13 +302,22 @@ GR1_HEADER = (
 """The first two lines of the Markdown table."""
 
 
+def _win_cell(r: dict, tool: str) -> str:
+    """The winning-set seconds; after repeated runs the median and the range."""
+    w, runs = r.get(f"{tool}_win_s"), r.get(f"{tool}_win_s_runs")
+    if runs and len(runs) > 1:
+        return f"{_num(w)} ({_num(min(runs))}–{_num(max(runs))})"
+    return _num(w)
+
+
 def format_gr1_row(r: dict) -> str:
-    """One row of the Markdown table."""
+    """One row of the Markdown table (repeated runs: medians, ranges in brackets)."""
     ow, mw = r.get("ours_win_s"), r.get("omega_win_s")
     speed = f"{mw / ow:.1f}x" if ow and mw else "–"
     return (
         f"| {r['instance']} | {r.get('ours_verdict', '–')} | {r.get('omega_verdict', '–')} "
-        f"| {r.get('slugs_verdict', '–')} | {_num(ow)} | {_num(mw)} | {speed} "
+        f"| {r.get('slugs_verdict', '–')} | {_win_cell(r, 'ours')} | {_win_cell(r, 'omega')} "
+        f"| {speed} "
         f"| {_num(r.get('slugs_win_s'))} | {_num(r.get('ours_strategy_s'))} "
         f"| {_num(r.get('omega_strategy_s'))} | {_num(r.get('ours_peak_nodes'))} "
         f"| {_num(r.get('omega_peak_nodes'))} |"
@@ -303,10 +351,11 @@ def main(
     timeout: float = 120.0,
     omega: bool = True,
     slugs: bool = True,
+    repeat: int = 1,
 ) -> str:
     """Run the benchmark and return the Markdown table (what ``mbds bench gr1`` prints)."""
     return format_gr1_markdown(
-        run_gr1_bench(dir, omega=omega, slugs=slugs, timeout=timeout, only=only)
+        run_gr1_bench(dir, omega=omega, slugs=slugs, timeout=timeout, only=only, repeat=repeat)
     )
 
 

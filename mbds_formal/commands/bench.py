@@ -83,6 +83,20 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     pg.add_argument("--no-omega", action="store_true", help="skip the omega column")
     pg.add_argument(
+        "--repeat",
+        type=positive_int,
+        default=1,
+        metavar="N",
+        help="run ours and omega N times each, alternating; cells are medians with the "
+        "range of the winning-set runs in brackets",
+    )
+    pg.add_argument(
+        "--no-strategy",
+        action="store_true",
+        help="winning sets only: skip both tools' strategies (much faster where omega's "
+        "strategy times out)",
+    )
+    pg.add_argument(
         "--write", metavar="FILE", help="replace the GR(1) section of FILE with the table"
     )
     ps = bsub.add_parser(
@@ -269,7 +283,13 @@ def _gr1(args: argparse.Namespace) -> int:
 
     try:
         bg.run_gr1_bench(
-            args.dir, omega=not args.no_omega, timeout=args.timeout, only=args.only, on_row=on_row
+            args.dir,
+            omega=not args.no_omega,
+            timeout=args.timeout,
+            only=args.only,
+            strategy=not args.no_strategy,
+            repeat=args.repeat,
+            on_row=on_row,
         )
     except KeyboardInterrupt:
         print("\n" + bg.format_gr1_footer(rows), flush=True)

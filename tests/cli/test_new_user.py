@@ -257,6 +257,47 @@ def test_bench_gr1_prints_rows_as_they_come_and_a_progress_line(tmp_path):
     assert "1/2 done" in proc.stderr and "2/2 done" in proc.stderr
 
 
+def test_bench_gr1_no_strategy_leaves_the_strategy_column_empty(tmp_path):
+    write(tmp_path / "a1.slugsin", "[INPUT]\nr\n[OUTPUT]\ng\n[SYS_TRANS]\n| ! g' r'\n")
+    cells = lambda out: out.splitlines()[2].split("|")  # noqa: E731
+    with_s = mbds("bench", "gr1", str(tmp_path), "--no-omega", "--timeout", "60")
+    without = mbds("bench", "gr1", str(tmp_path), "--no-omega", "--no-strategy", "--timeout", "60")
+    assert with_s.returncode == 0 and without.returncode == 0, without.stderr
+    # column 9 is "ours strategy s": a number with strategies, "–" without
+    assert cells(with_s.stdout)[9].strip() != "–"
+    assert cells(without.stdout)[9].strip() == "–"
+    assert cells(without.stdout)[5].strip() != "–"  # the winning set is still timed
+
+
+def test_bench_gr1_repeat_reports_the_median_and_range(tmp_path):
+    write(tmp_path / "a1.slugsin", "[INPUT]\nr\n[OUTPUT]\ng\n[SYS_TRANS]\n| ! g' r'\n")
+    proc = mbds("bench", "gr1", str(tmp_path), "--no-omega", "--repeat", "3", "--timeout", "60")
+    assert proc.returncode == 0, proc.stderr
+    cell = proc.stdout.splitlines()[2].split("|")[5].strip()
+    median, lo, hi = (float(x) for x in re.fullmatch(r"(\S+) \((\S+)–(\S+)\)", cell).groups())
+    assert lo <= median <= hi
+
+
+def test_repeated_runs_combine_to_medians_and_keep_failures():
+    from mbds_formal.bench.gr1 import _combine
+
+    ok = [
+        {"verdict": "realizable", "win_s": w, "strategy_s": s, "peak_nodes": p}
+        for w, s, p in ((3.0, 1.0, 10), (1.0, 2.0, 30), (2.0, 3.0, 20))
+    ]
+    c = _combine(ok)
+    assert (c["win_s"], c["strategy_s"], c["peak_nodes"]) == (2.0, 2.0, 30)
+    assert c["win_s_runs"] == [3.0, 1.0, 2.0]
+    # a strategy timeout in any run is the cell; a winning-set timeout is the result
+    assert _combine([*ok[:2], {**ok[2], "strategy_s": "timeout"}])["strategy_s"] == "timeout"
+    assert _combine([ok[0], {"verdict": "timeout", "win_s": None}]) == {
+        "verdict": "timeout",
+        "win_s": None,
+    }
+    flip = _combine([ok[0], {**ok[1], "verdict": "unrealizable"}])
+    assert flip["verdict"] == "error" and "differ" in flip["error"]
+
+
 def test_bench_gr1_ctrl_c_prints_the_partial_table(tmp_path):
     write(tmp_path / "g0.slugsin", "[INPUT]\nr\n[OUTPUT]\ng\n[SYS_TRANS]\n| ! g' r'\n")
     # the later rows take seconds each, so the interrupt lands while one runs even on a

@@ -144,12 +144,20 @@ def test_partitioned_image_equals_monolithic(pairs):
             )
             parts.append(ctx.compile(Cmp("<=", Var("r'"), Arith("+", Var("q"), Int(a - b)))))
         qv = ctx.bits(["q", "r"], primed=True)
-        rel = PartitionedRelation(ctx.bdd, parts, qv, max_nodes=0)
         target = ctx.compile(Cmp("<", Var("q'"), Var("r'")))
         mono = ctx.bdd.true
         for p in parts:
             mono &= p
-        assert rel.and_exists(target) == ctx.bdd.exist(qv, mono & target)
+        # unclustered, and clustered under a budget small enough to leave several
+        # clusters, and under the default budget
+        for budget in (0, 12, 2000):
+            rel = PartitionedRelation(ctx.bdd, parts, qv, max_nodes=budget)
+            assert rel.and_exists(target) == ctx.bdd.exist(qv, mono & target)
+            assert rel.monolithic == mono
+            # every quantified bit is dropped once, after the last part mentioning it
+            dropped = [b for q in rel.schedule for b in q]
+            assert len(dropped) == len(set(dropped))
+            assert set(dropped) | rel.unmentioned == set(qv)
         assert and_exists(ctx.bdd, mono, target, qv) == ctx.bdd.exist(qv, mono & target)
         assert backend_name(ctx.bdd) == backend
 
