@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import statistics
 import subprocess
 import sys
 import time
@@ -100,8 +101,6 @@ def run_gr1_bench(
 
 def _combine(runs: list[dict]) -> dict:
     """Repeated runs of one tool on one instance as one result (medians)."""
-    import statistics
-
     if len(runs) == 1:
         return runs[0]
     for r in runs:

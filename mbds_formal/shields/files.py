@@ -174,6 +174,15 @@ class _V:
     def fail(self, where: str, msg: str) -> FormatError:
         return FormatError(f"{where}: {msg}", file=self.file)
 
+    def json(self, text: str) -> Any:
+        """``text`` parsed as JSON; a syntax error is a positioned :class:`FormatError`."""
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError as e:
+            raise FormatError(
+                f"not JSON: {e.msg}", file=self.file, line=e.lineno, column=e.colno
+            ) from None
+
     def get(self, obj: Any, key: str, typ: type | tuple[type, ...], where: str) -> Any:
         if not isinstance(obj, dict):
             raise self.fail(where, "expected an object")
@@ -308,10 +317,7 @@ def loads(text: str, file: str = "<shield>") -> ShieldFile:
         FormatError: not JSON, wrong format or version, a missing field or a bad type.
     """
     v = _V(file)
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise FormatError(f"not JSON: {e.msg}", file=file, line=e.lineno, column=e.colno) from None
+    doc = v.json(text)
     sf, ab = _from_header(doc, v)
     raws = v.get(doc, "machines", list, "$")
     for n, raw in enumerate(raws):
@@ -399,8 +405,12 @@ def load(path: str | Path) -> ShieldFile:
     p = Path(path)
     if p.suffix == ".npz":
         return _load_npz(p)
+    return loads(_read_text(p), str(p))
+
+
+def _read_text(p: Path) -> str:
+    """A shield file's text; not UTF-8 is a :class:`FormatError` (OSError if unreadable)."""
     try:
-        text = p.read_text(encoding="utf-8")
+        return p.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise FormatError("not a UTF-8 text file", file=str(p)) from None
-    return loads(text, str(p))

@@ -49,8 +49,8 @@ from pathlib import Path
 from typing import Any
 
 from mbds_formal.envs.abstraction import Group
-from mbds_formal.errors import FormatError, ShieldError
-from mbds_formal.shields.files import _V
+from mbds_formal.errors import ShieldError
+from mbds_formal.shields.files import _V, _read_text
 
 __all__ = [
     "FORMAT",
@@ -590,10 +590,7 @@ def loads(text: str, file: str = "<shield>") -> ParticleShieldFile:
         FormatError: not JSON, wrong format or version, a missing field or a bad type.
     """
     v = _V(file)
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise FormatError(f"not JSON: {e.msg}", file=file, line=e.lineno, column=e.colno) from None
+    doc = v.json(text)
     sf = _from_doc(doc, v)
     for n, raw in enumerate(v.get(doc, "machines", list, "$")):
         sf.machines.append(_machine(raw, sf, v, f"$.machines[{n}]"))
@@ -607,11 +604,7 @@ def load(path: str | Path) -> ParticleShieldFile:
         FormatError: the file is malformed (see :func:`loads`); OSError if unreadable.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise FormatError("not a UTF-8 text file", file=str(p)) from None
-    return loads(text, str(p))
+    return loads(_read_text(p), str(p))
 
 
 def summary(sf: ParticleShieldFile) -> list[str]:
