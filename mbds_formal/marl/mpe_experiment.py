@@ -1129,13 +1129,9 @@ def write_mpe_results(
             row = [c.task, c.agents, c.method, c.seed]
             for f in fields(MpeEpisode):
                 v = getattr(e, f.name)
-                row.append(
-                    f"{v:.6f}"
-                    if f.name.endswith("seconds")
-                    else f"{v!r}"
-                    if isinstance(v, float)
-                    else v
-                )
+                # floats in full (repr): the run records keep every digit, and a report
+                # made from either must give the same numbers
+                row.append(f"{v!r}" if isinstance(v, float) else v)
             w.writerow(row)
     p = out / "episodes.csv"
     atomic_write(buf.getvalue(), p)

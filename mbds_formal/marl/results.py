@@ -491,12 +491,12 @@ def write_results(
                     c.method,
                     c.seed,
                     e.episode,
-                    f"{e.ret:g}",
+                    repr(float(e.ret)),  # every digit: as the run records keep it
                     e.collisions,
                     e.steps,
                     int(e.arrived),
                     e.interventions,
-                    f"{e.seconds:.4f}",
+                    repr(float(e.seconds)),
                     e.violations,
                     c.targets,
                 ]

@@ -148,9 +148,9 @@ def test_results_read_back(tmp_path):
     back = read_results(tmp_path)
     assert [r.config for r in back] == [r.config for r in runs]
     for a, b in zip(runs, back, strict=True):
-        assert [(e.ret, e.steps, e.arrived) for e in a.episodes] == [
-            (e.ret, e.steps, e.arrived) for e in b.episodes
-        ]
+        # every episode to the last digit, timings included: the run records keep every
+        # digit, and a report made from them or from the files must say the same
+        assert a.episodes == b.episodes
         assert (a.collisions, a.best_steps, a.eval_steps) == (
             b.collisions,
             b.best_steps,

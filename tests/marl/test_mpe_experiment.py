@@ -128,6 +128,27 @@ def test_rerun_and_jobs_give_the_same_numbers(smoke, capsys, tmp_path):
         assert _episodes(out / "episodes.csv") == want, jobs
 
 
+def test_files_and_run_records_hold_the_same_numbers(smoke):
+    """``mbds report`` reads the run records where a folder has them, and
+    ``episodes.csv`` otherwise: both must give every float to the last digit (the
+    timings too), or a rounding boundary makes the two documents differ."""
+    from mbds_formal.marl.executor import load_records
+    from mbds_formal.marl.mpe_experiment import record_codec
+
+    outcomes, bad = load_records(smoke, record_codec())
+    assert not bad and len(outcomes) == 10
+    from_records = {o.result.config.key: o.result for o in outcomes}
+    results, _ = read_mpe_results(smoke)
+    for r in results:
+        rec = from_records[r.config.key]
+        assert r.train == rec.train and r.test == rec.test, r.config.key
+        assert (r.train_seconds, r.test_seconds, r.seconds) == (
+            rec.train_seconds,
+            rec.test_seconds,
+            rec.seconds,
+        )
+
+
 def test_read_refuses_a_truncated_file(smoke, tmp_path):
     bad = tmp_path / "bad"
     bad.mkdir()
