@@ -105,24 +105,40 @@ def _header(sf: ShieldFile) -> dict[str, Any]:
     }
 
 
-def dump_json(sf: ShieldFile) -> str:
-    """The shield file as JSON text (one edge per line, so it diffs and greps well)."""
-    head = json.dumps(_header(sf), indent=1)[:-2]
+def machines_json(head: str, machines: list[tuple[Any, dict[str, Any], list, list]]) -> str:
+    """JSON text of a header and its machines, one state and one edge per line (so that
+    the file diffs and greps well). ``head``: the header's fields as JSON text, without
+    the braces; each machine: its group, any further fields (before the states), its
+    state rows and its edge rows (JSON values)."""
     parts = [head + ',\n "machines": [']
-    for n, mm in enumerate(sf.machines):
-        states = ",\n  ".join(
-            json.dumps([t, list(c), list(mm.memory[i])] if mm.monitors else [t, list(c)])
-            for i, (t, c) in enumerate(mm.states)
-        )
-        edges = ",\n  ".join(json.dumps([s, o, d, list(i)]) for s, o, d, i in mm.edges)
-        sep = "," if n + 1 < len(sf.machines) else ""
-        mon = f' "monitors": {json.dumps(list(mm.monitors))},\n' if mm.monitors else ""
+    for n, (group, extra, state_rows, edge_rows) in enumerate(machines):
+        states = ",\n  ".join(json.dumps(r) for r in state_rows)
+        edges = ",\n  ".join(json.dumps(r) for r in edge_rows)
+        sep = "," if n + 1 < len(machines) else ""
+        more = "".join(f" {json.dumps(k)}: {json.dumps(v)},\n" for k, v in extra.items())
         parts.append(
-            f'\n {{"group": {json.dumps(list(mm.group))},\n{mon} "states": [\n  {states}],\n'
+            f'\n {{"group": {json.dumps(list(group))},\n{more} "states": [\n  {states}],\n'
             f' "edges": [\n  {edges}]}}{sep}'
         )
     parts.append("]}\n")
     return "".join(parts)
+
+
+def dump_json(sf: ShieldFile) -> str:
+    """The shield file as JSON text (one edge per line, so it diffs and greps well)."""
+    machines = [
+        (
+            mm.group,
+            {"monitors": list(mm.monitors)} if mm.monitors else {},
+            [
+                [t, list(c), list(mm.memory[i])] if mm.monitors else [t, list(c)]
+                for i, (t, c) in enumerate(mm.states)
+            ],
+            [[s, o, d, list(i)] for s, o, d, i in mm.edges],
+        )
+        for mm in sf.machines
+    ]
+    return machines_json(json.dumps(_header(sf), indent=1)[:-2], machines)
 
 
 def save(sf: ShieldFile, path: str | Path) -> None:

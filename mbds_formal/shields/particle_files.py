@@ -50,7 +50,7 @@ from typing import Any
 
 from mbds_formal.envs.abstraction import Group
 from mbds_formal.errors import ShieldError
-from mbds_formal.shields.files import _V, _read_text
+from mbds_formal.shields.files import _V, _read_text, machines_json
 
 __all__ = [
     "FORMAT",
@@ -424,20 +424,16 @@ def _header(sf: ParticleShieldFile) -> dict[str, Any]:
 def dump_json(sf: ParticleShieldFile) -> str:
     """The file as JSON text (one state and one edge per line)."""
     head = ",\n".join(f" {json.dumps(k)}: {json.dumps(v)}" for k, v in _header(sf).items())
-    parts = ["{\n" + head + ',\n "machines": [']
-    for n, mm in enumerate(sf.machines):
-        states = ",\n  ".join(json.dumps([t, [list(c) for c in cells]]) for t, cells in mm.states)
-        edges = ",\n  ".join(
-            json.dumps([s, o, d if d == -1 else list(d), list(i)])  # type: ignore[arg-type]
-            for s, o, d, i in mm.edges
+    machines: list[tuple[Any, dict[str, Any], list, list]] = [
+        (
+            mm.group,
+            {},
+            [[t, [list(c) for c in cells]] for t, cells in mm.states],
+            [[s, o, d if d == -1 else list(d), list(i)] for s, o, d, i in mm.edges],  # type: ignore[arg-type]
         )
-        sep = "," if n + 1 < len(sf.machines) else ""
-        parts.append(
-            f'\n {{"group": {json.dumps(list(mm.group))},\n "states": [\n  {states}],\n'
-            f' "edges": [\n  {edges}]}}{sep}'
-        )
-    parts.append("]}\n")
-    return "".join(parts)
+        for mm in sf.machines
+    ]
+    return machines_json("{\n" + head, machines)
 
 
 def save(sf: ParticleShieldFile, path: str | Path) -> None:
