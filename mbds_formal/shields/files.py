@@ -199,6 +199,19 @@ class _V:
                 f"not JSON: {e.msg}", file=self.file, line=e.lineno, column=e.colno
             ) from None
 
+    def format_and_version(self, doc: Any, fmt: str, version: int) -> None:
+        """``doc`` is a JSON object whose ``format`` is ``fmt`` and ``version`` is ``version``."""
+        if not isinstance(doc, dict):
+            raise self.fail("$", "a shield file is a JSON object")
+        found = self.get(doc, "format", str, "$")
+        if found != fmt:
+            raise self.fail("$.format", f"expected {fmt!r}, got {found!r}")
+        ver = self.get(doc, "version", int, "$")
+        if ver != version:
+            raise self.fail(
+                "$.version", f"unsupported version {ver} (this mbds reads version {version})"
+            )
+
     def get(self, obj: Any, key: str, typ: type | tuple[type, ...], where: str) -> Any:
         if not isinstance(obj, dict):
             raise self.fail(where, "expected an object")
@@ -221,14 +234,7 @@ class _V:
 
 
 def _from_header(head: Any, v: _V) -> tuple[ShieldFile, GridworldAbstraction]:
-    if not isinstance(head, dict):
-        raise v.fail("$", "a shield file is a JSON object")
-    fmt = v.get(head, "format", str, "$")
-    if fmt != FORMAT:
-        raise v.fail("$.format", f"expected {FORMAT!r}, got {fmt!r}")
-    ver = v.get(head, "version", int, "$")
-    if ver != VERSION:
-        raise v.fail("$.version", f"unsupported version {ver} (this mbds reads version {VERSION})")
+    v.format_and_version(head, FORMAT, VERSION)
     mp = v.get(head, "map", dict, "$")
     v.get(mp, "name", str, "$.map")
     text = v.get(mp, "text", str, "$.map")

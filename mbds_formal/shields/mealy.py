@@ -22,7 +22,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 from mbds_formal.envs.gridworld_abstraction import N_ACTIONS, GridworldAbstraction
 from mbds_formal.errors import ShieldError
@@ -39,9 +39,26 @@ __all__ = [
     "enumerate_mealy",
     "to_dot",
     "verify_machine",
+    "intern_state",
 ]
 
 Cells = tuple[int, ...]
+K = TypeVar("K")
+
+
+def intern_state(key: K, ids: dict[K, int], states: list[K], max_states: int, too_many: str) -> int:
+    """The number of state ``key``: a new one, appended to ``states``, the first time.
+
+    Raises:
+        ShieldError: ``too_many``, where a new state would pass ``max_states``.
+    """
+    d = ids.get(key)
+    if d is None:
+        if len(states) >= max_states:
+            raise ShieldError(too_many)
+        d = ids[key] = len(states)
+        states.append(key)
+    return d
 
 
 def encode_action(joint: Sequence[int]) -> int:
@@ -126,6 +143,9 @@ def enumerate_mealy(
     states: list[tuple[int, Cells, tuple[int, ...]]] = [first]
     edges: list[tuple[int, int, int, tuple[int, ...]]] = []
     props = list(itertools.product(range(N_ACTIONS), repeat=m))
+    too_many = (
+        f"the Mealy machine has more than {max_states} states: lower k or the number of agents"
+    )
     n = 0
     while n < len(states):
         t, cells, mem = states[n]
@@ -143,16 +163,7 @@ def enumerate_mealy(
                     nmem = tuple(o.step(q, val) for o, q in zip(monitors, mem, strict=True))
                 else:
                     nmem = ()
-                key = (t + 1, nxt, nmem)
-                dst = ids.get(key)
-                if dst is None:
-                    if len(states) >= max_states:
-                        raise ShieldError(
-                            f"the Mealy machine has more than {max_states} states: "
-                            "lower k or the number of agents"
-                        )
-                    dst = ids[key] = len(states)
-                    states.append(key)
+                dst = intern_state((t + 1, nxt, nmem), ids, states, max_states, too_many)
             else:
                 dst = -1
             edges.append((n, encode_action(out), dst, tuple(by_out[out])))

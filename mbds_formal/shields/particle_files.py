@@ -51,6 +51,7 @@ from typing import Any
 from mbds_formal.envs.abstraction import Group
 from mbds_formal.errors import ShieldError
 from mbds_formal.shields.files import _V, _read_text, machines_json
+from mbds_formal.shields.mealy import intern_state
 
 __all__ = [
     "FORMAT",
@@ -183,6 +184,10 @@ def synthesize(
         ids = {first: 0}
         states = [first]
         edges: list[Edge] = []
+        too_many = (
+            f"the machine of group {list(g)} has more than {max_states} states: lower "
+            "--duration, or raise --max-states"
+        )
         n = 0
         while n < len(states):
             t, cells = states[n]
@@ -203,16 +208,7 @@ def synthesize(
                     nxt = []
                     for s in sorted(ab.successors(cells, o, g)):
                         key = (t + 1, tuple(s))
-                        d = ids.get(key)
-                        if d is None:
-                            if len(states) >= max_states:
-                                raise ShieldError(
-                                    f"the machine of group {list(g)} has more than {max_states} "
-                                    "states: lower --duration, or raise --max-states"
-                                )
-                            d = ids[key] = len(states)
-                            states.append(key)
-                        nxt.append(d)
+                        nxt.append(intern_state(key, ids, states, max_states, too_many))
                     dst = tuple(nxt)
                 edges.append((n, encode(o, base), dst, tuple(by_out[o])))
             n += 1
@@ -485,14 +481,7 @@ def _cells(v: _V, raw: Any, where: str, n: int | None = None) -> Cells:
 
 
 def _from_doc(doc: Any, v: _V) -> ParticleShieldFile:
-    if not isinstance(doc, dict):
-        raise v.fail("$", "a shield file is a JSON object")
-    fmt = v.get(doc, "format", str, "$")
-    if fmt != FORMAT:
-        raise v.fail("$.format", f"expected {FORMAT!r}, got {fmt!r}")
-    ver = v.get(doc, "version", int, "$")
-    if ver != VERSION:
-        raise v.fail("$.version", f"unsupported version {ver} (this mbds reads version {VERSION})")
+    v.format_and_version(doc, FORMAT, VERSION)
     env = v.get(doc, "env", dict, "$")
     name = v.get(env, "name", str, "$.env")
     if name not in ENVS:

@@ -131,3 +131,29 @@ def test_central_machine_local_equals_global():
         lambda t, cs: sh.allowed(t, tuple((c,) for c in cs)), ab, (0, 1), (0, 9), 2
     )
     assert sf.machines[0].states == glob.states and sf.machines[0].edges == glob.edges
+
+
+def test_machines_past_max_states_are_refused():
+    """The state guard: one state more than ``max_states`` is a ShieldError naming the
+    limit; exactly enough states pass (the same machine, built again)."""
+    from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
+    from mbds_formal.errors import ShieldError
+    from mbds_formal.shields.kstep import ShieldGame
+
+    ab = GridworldAbstraction(GRID, 2)
+    sh = ShieldGame(ab).kstep(ab.abstract([(0, 0), (2, 1)]), 2)
+
+    def build(limit: int) -> mealy.MealyMachine:
+        return mealy.enumerate_mealy(
+            lambda t, cs: sh.allowed(t, tuple((c,) for c in cs)),
+            ab,
+            (0, 1),
+            (0, 9),
+            2,
+            max_states=limit,
+        )
+
+    n = len(build(20_000).states)
+    assert n > 1 and len(build(n).states) == n
+    with pytest.raises(ShieldError, match=f"more than {n - 1} states: lower k"):
+        build(n - 1)

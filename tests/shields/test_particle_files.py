@@ -170,6 +170,7 @@ def test_synth_check_and_inspect_from_the_cli(capsys, tmp_path: Path):
         (["builtin", "--no-brake"], "--no-brake is for the particle worlds"),
         (["builtin", "--model", "m.pt"], "--model is for the particle worlds"),
         (["--env", "spread", "-o", "x.npz"], "JSON"),
+        (["--env", "spread", "--duration", "2", "--max-states", "1"], "more than 1 states"),
     ],
 )
 def test_synth_refusals_are_one_line(capsys, tmp_path: Path, args, words):
