@@ -180,26 +180,43 @@ def enumerate_mealy(
 # ---------------------------------------------------------------- DOT
 
 
+def machine_dot(
+    states: Sequence[str],
+    edges: Sequence[tuple[int, Sequence[int], str, Sequence[int] | None]],
+    max_inputs: int = 6,
+) -> str:
+    """Graphviz DOT of a machine: one box per state label, one node ``recompute``, and
+    per edge ``(source, inputs, output label, targets)`` an arrow ``inputs / output``
+    to each target state (to ``recompute`` where ``targets`` is None). Long input lists are
+    cut to ``max_inputs`` codes followed by ``…(+n)``."""
+    lines = ["digraph shield {", "  rankdir=LR;", '  node [shape=box, fontname="monospace"];']
+    for n, label in enumerate(states):
+        lines.append(f'  s{n} [label="{label}"];')
+    lines.append('  end [shape=doublecircle, label="recompute"];')
+    for src, inputs, out_s, targets in edges:
+        shown = ",".join(str(c) for c in inputs[:max_inputs])
+        if len(inputs) > max_inputs:
+            shown += f"…(+{len(inputs) - max_inputs})"
+        for target in ["end"] if targets is None else [f"s{d}" for d in targets]:
+            lines.append(f'  s{src} -> {target} [label="{shown} / {out_s}"];')
+    lines.append("}")
+    return "\n".join(lines) + "\n"
+
+
 def to_dot(mm: MealyMachine, cols: int, *, max_inputs: int = 6) -> str:
     """The Mealy machine in Graphviz DOT: nodes ``t: (r,c) ..``, edges ``inputs / output``.
 
     Long input lists are cut to ``max_inputs`` codes followed by ``…(+n)``.
     """
     m = len(mm.group)
-    lines = ["digraph shield {", "  rankdir=LR;", '  node [shape=box, fontname="monospace"];']
-    for n, (t, cells) in enumerate(mm.states):
-        where = " ".join(f"({c // cols},{c % cols})" for c in cells)
-        lines.append(f'  s{n} [label="t={t}: {where}"];')
-    lines.append('  end [shape=doublecircle, label="recompute"];')
-    for src, out, dst, inputs in mm.edges:
-        shown = ",".join(str(c) for c in inputs[:max_inputs])
-        if len(inputs) > max_inputs:
-            shown += f"…(+{len(inputs) - max_inputs})"
-        out_s = "".join(str(a) for a in decode_action(out, m))
-        target = "end" if dst < 0 else f"s{dst}"
-        lines.append(f'  s{src} -> {target} [label="{shown} / {out_s}"];')
-    lines.append("}")
-    return "\n".join(lines) + "\n"
+    labels = [
+        f"t={t}: " + " ".join(f"({c // cols},{c % cols})" for c in cells) for t, cells in mm.states
+    ]
+    edges = [
+        (src, inputs, "".join(str(a) for a in decode_action(out, m)), None if dst < 0 else [dst])
+        for src, out, dst, inputs in mm.edges
+    ]
+    return machine_dot(labels, edges, max_inputs)
 
 
 # ---------------------------------------------------------------- independent check

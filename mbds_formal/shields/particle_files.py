@@ -51,7 +51,7 @@ from typing import Any
 from mbds_formal.envs.abstraction import Group
 from mbds_formal.errors import ShieldError
 from mbds_formal.shields.files import _V, _read_text, machines_json
-from mbds_formal.shields.mealy import intern_state
+from mbds_formal.shields.mealy import intern_state, machine_dot
 
 __all__ = [
     "FORMAT",
@@ -619,17 +619,17 @@ def to_dot(sf: ParticleShieldFile, mm: ParticleMachine, *, max_inputs: int = 6) 
     (to every successor state, or to ``recompute``). Long input lists are cut to
     ``max_inputs`` codes followed by ``…(+n)``."""
     m = len(mm.group)
-    lines = ["digraph shield {", "  rankdir=LR;", '  node [shape=box, fontname="monospace"];']
-    for n, (t, cells) in enumerate(mm.states):
-        where = " ".join(str(list(c)).replace(" ", "") for c in cells)
-        lines.append(f'  s{n} [label="t={t}: {where}"];')
-    lines.append('  end [shape=doublecircle, label="recompute"];')
-    for src, out, dst, inputs in mm.edges:
-        shown = ",".join(str(c) for c in inputs[:max_inputs])
-        if len(inputs) > max_inputs:
-            shown += f"…(+{len(inputs) - max_inputs})"
-        out_s = "".join(str(a) for a in decode(out, m, sf.actions))
-        for target in ["end"] if dst == -1 else [f"s{d}" for d in dst]:  # type: ignore[union-attr]
-            lines.append(f'  s{src} -> {target} [label="{shown} / {out_s}"];')
-    lines.append("}")
-    return "\n".join(lines) + "\n"
+    labels = [
+        f"t={t}: " + " ".join(str(list(c)).replace(" ", "") for c in cells)
+        for t, cells in mm.states
+    ]
+    edges = [
+        (
+            src,
+            inputs,
+            "".join(str(a) for a in decode(out, m, sf.actions)),
+            None if dst == -1 else list(dst),  # type: ignore[arg-type]
+        )
+        for src, out, dst, inputs in mm.edges
+    ]
+    return machine_dot(labels, edges, max_inputs)
