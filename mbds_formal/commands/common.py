@@ -19,6 +19,7 @@ __all__ = [
     "HelpFormatter",
     "plain_text",
     "document_defaults",
+    "refuse_particle_flags",
 ]
 
 
@@ -29,6 +30,27 @@ def write_output(text: str, out: str | None) -> None:
         sys.stdout.write(text)
         return
     atomic_write(text, out)
+
+
+def refuse_particle_flags(args: argparse.Namespace, *, steps: bool = False) -> None:
+    """Refuse the particle-world options on a gridworld command line (``steps``: also
+    ``--steps``, where the command has no use for it there).
+
+    Raises:
+        ShieldError: the first such option given, and what to add.
+    """
+    from mbds_formal.errors import ShieldError
+
+    for flag, given in (
+        ("--no-brake", args.no_brake),
+        ("--no-terminal", args.no_terminal),
+        ("--steps", steps and args.steps is not None),
+        ("--position-resolution", args.position_resolution is not None),
+        ("--velocity-resolution", args.velocity_resolution is not None),
+        ("--model", args.model is not None),
+    ):
+        if given:
+            raise ShieldError(f"{flag} is for the particle worlds: add --env spread|adversary")
 
 
 def _number(text: str, kind: type, low: float, strict: bool) -> int | float:

@@ -333,6 +333,7 @@ def _write_lines(records, out: str, on_line) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from mbds_formal.commands.common import refuse_particle_flags
     from mbds_formal.envs.gridworld_abstraction import GridworldAbstraction
     from mbds_formal.errors import ShieldError
     from mbds_formal.marl.closed_loop import closed_loop, make_proposer
@@ -346,15 +347,7 @@ def run(args: argparse.Namespace) -> int:
             "give SPEC_OR_SHIELD (a spec file, 'builtin', or a shield file), or --env "
             f"{'|'.join(PARTICLE_ENVS)} for a particle world"
         )
-    for flag, given in (
-        ("--no-brake", args.no_brake),
-        ("--no-terminal", args.no_terminal),
-        ("--position-resolution", args.position_resolution is not None),
-        ("--velocity-resolution", args.velocity_resolution is not None),
-        ("--model", args.model is not None),
-    ):
-        if given:
-            raise ShieldError(f"{flag} is for the particle worlds: add --env spread|adversary")
+    refuse_particle_flags(args)
     if args.scheme == "cbf":
         raise ShieldError(
             "--scheme cbf (the CBF filter) runs on the particle worlds only: add "

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import argparse
 
-from mbds_formal.commands.common import positive_int
+from mbds_formal.commands.common import positive_int, refuse_particle_flags
 from mbds_formal.envs.gridworld_maps import load_map
 from mbds_formal.errors import ShieldError
 
@@ -108,16 +108,7 @@ def run(args: argparse.Namespace) -> int:
         return _run_particles(args)
     if args.k is None:
         args.k = 3
-    for flag, given in (
-        ("--no-brake", args.no_brake),
-        ("--no-terminal", args.no_terminal),
-        ("--steps", args.steps is not None),
-        ("--position-resolution", args.position_resolution is not None),
-        ("--velocity-resolution", args.velocity_resolution is not None),
-        ("--model", args.model is not None),
-    ):
-        if given:
-            raise ShieldError(f"{flag} is for the particle worlds: add --env spread|adversary")
+    refuse_particle_flags(args, steps=True)
     if args.spec is None:
         raise ShieldError("give SPEC (a spec file, or 'builtin'), or --env for a particle world")
     for flag, value, limit in (("--agents", args.agents, MAX_AGENTS), ("--k", args.k, MAX_K)):
