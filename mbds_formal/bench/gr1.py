@@ -58,6 +58,7 @@ def run_gr1_bench(
     only: str | None = None,
     strategy: bool = True,
     repeat: int = 1,
+    cluster_nodes: int | None = None,
     on_row: Callable[[dict, int, int], None] | None = None,
 ) -> list[dict]:
     """Solve every ``*.slugsin`` in ``dir`` with each tool; one row per instance.
@@ -70,6 +71,9 @@ def run_gr1_bench(
     spell of the machine hits both: ``T_win_s`` and ``T_strategy_s`` are the
     medians, ``T_win_s_runs`` the single runs, ``T_peak_nodes`` the largest.
     A run that times out or fails makes the tool's cell that run's outcome.
+    ``cluster_nodes`` sets our relations' clustering budget
+    (:attr:`~mbds_formal.games.arena.GR1Game.cluster_nodes`; ``None``: the default),
+    to measure its effect; omega's monolithic relations are not clustered.
     ``on_row(row, done, total)`` is called as each row completes (for progress).
     """
     files = sorted(Path(dir).glob("*.slugsin"), key=_natural)
@@ -84,7 +88,7 @@ def run_gr1_bench(
         runs: dict[str, list[dict]] = {t: [] for t in tools}
         for _ in range(repeat):
             for t in tools:
-                runs[t].append(_run_worker(t, f, timeout, strategy))
+                runs[t].append(_run_worker(t, f, timeout, strategy, cluster_nodes))
         for t in tools:
             row.update(_prefix(t, _combine(runs[t])))
         if not omega:
@@ -130,10 +134,14 @@ def _prefix(tool: str, d: dict) -> dict:
     return {f"{tool}_{k}": v for k, v in d.items()}
 
 
-def _run_worker(tool: str, path: Path, timeout: float, strategy: bool) -> dict:
+def _run_worker(
+    tool: str, path: Path, timeout: float, strategy: bool, cluster_nodes: int | None = None
+) -> dict:
     cmd = [sys.executable, "-m", "mbds_formal.bench.gr1", tool, str(path)]
     if not strategy:
         cmd.append("--no-strategy")
+    if cluster_nodes is not None and tool == "ours":
+        cmd += ["--cluster-nodes", str(cluster_nodes)]
     try:
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
     except subprocess.TimeoutExpired as e:
@@ -176,13 +184,15 @@ def _partial(verdict: str, win_s: float, peak: int | None) -> None:
     print(json.dumps({"verdict": verdict, "win_s": win_s, "peak_nodes": peak}), flush=True)
 
 
-def _worker_ours(path: str, strategy: bool) -> dict:
+def _worker_ours(path: str, strategy: bool, cluster_nodes: int | None = None) -> dict:
     from mbds_formal.games.gr1 import solve_gr1
     from mbds_formal.games.slugs import read_slugsin
     from mbds_formal.games.strategy import extract_strategy
     from mbds_formal.symbolic.backend import peak_nodes
 
     game = read_slugsin(path, "cudd")
+    if cluster_nodes is not None:
+        game.cluster_nodes = cluster_nodes
     t0 = time.perf_counter()
     res = solve_gr1(game, early_unrealizable=False)
     win_s = time.perf_counter() - t0
@@ -198,6 +208,7 @@ def _worker_ours(path: str, strategy: bool) -> dict:
         "win_s": win_s,
         "strategy_s": strat_s,
         "peak_nodes": peak_nodes(game.bdd),
+        "clusters": [len(game.env_rel.parts), len(game.sys_rel.parts)],
     }
 
 
@@ -361,5 +372,10 @@ def main(
 if __name__ == "__main__":  # the per-instance worker: python -m mbds_formal.bench.gr1 TOOL FILE
     tool, file = sys.argv[1], sys.argv[2]
     strat = "--no-strategy" not in sys.argv
-    fn = {"ours": _worker_ours, "omega": _worker_omega}[tool]
-    print(json.dumps(fn(file, strat)))
+    if tool == "ours":
+        budget = None
+        if "--cluster-nodes" in sys.argv:
+            budget = int(sys.argv[sys.argv.index("--cluster-nodes") + 1])
+        print(json.dumps(_worker_ours(file, strat, budget)))
+    else:
+        print(json.dumps(_worker_omega(file, strat)))

@@ -91,6 +91,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "range of the winning-set runs in brackets",
     )
     pg.add_argument(
+        "--cluster-nodes",
+        type=nonnegative_int,
+        metavar="N",
+        help="our relations' clustering budget in BDD nodes (default 2000; 0 keeps every "
+        "transition part apart), to measure its effect",
+    )
+    pg.add_argument(
         "--no-strategy",
         action="store_true",
         help="winning sets only: skip both tools' strategies (much faster where omega's "
@@ -270,6 +277,11 @@ def _gr1(args: argparse.Namespace) -> int:
 
     if not Path(args.dir).is_dir():
         raise MbdsError(f"{args.dir}: not a folder of .slugsin files")
+    if args.write and args.cluster_nodes is not None:
+        raise MbdsError(
+            "--write records the solver as it ships: leave out --cluster-nodes, or print "
+            "the table without --write"
+        )
     bar = _Progress("gr1")
     rows: list[dict] = []
     total = [0]
@@ -289,6 +301,7 @@ def _gr1(args: argparse.Namespace) -> int:
             only=args.only,
             strategy=not args.no_strategy,
             repeat=args.repeat,
+            cluster_nodes=args.cluster_nodes,
             on_row=on_row,
         )
     except KeyboardInterrupt:
@@ -296,6 +309,8 @@ def _gr1(args: argparse.Namespace) -> int:
         bar.interrupted(len(rows), total[0])
         return 130
     print("\n" + bg.format_gr1_footer(rows) + "\n")
+    if args.cluster_nodes is not None:
+        print(f"(ours with a clustering budget of {args.cluster_nodes} nodes, not the default)\n")
     if args.write:
         replace_section(args.write, "GR(1) games", bg.format_gr1_markdown(rows))
     return 0

@@ -278,6 +278,24 @@ def test_bench_gr1_repeat_reports_the_median_and_range(tmp_path):
     assert lo <= median <= hi
 
 
+def test_bench_gr1_cluster_nodes_reaches_our_solver(tmp_path):
+    from mbds_formal.bench.gr1 import _worker_ours
+
+    spec = "[INPUT]\nr\n[OUTPUT]\ng\nh\n[SYS_TRANS]\n| ! g' r'\n| ! h' g'\n| h' ! r'\n"
+    path = write(tmp_path / "a1.slugsin", spec)
+    apart = _worker_ours(str(path), False, 0)
+    default = _worker_ours(str(path), False)
+    assert apart["verdict"] == default["verdict"] == "realizable"
+    assert apart["clusters"][1] > default["clusters"][1] == 1  # three parts, kept apart
+    proc = mbds("bench", "gr1", str(tmp_path), "--no-omega", "--cluster-nodes", "0")
+    assert proc.returncode == 0, proc.stderr
+    assert "clustering budget of 0 nodes, not the default" in proc.stdout
+    doc = write(tmp_path / "b.md", "# B\n\n## GR(1) games\n\nold\n")
+    proc = mbds("bench", "gr1", str(tmp_path), "--no-omega", "--cluster-nodes", "0", "--write", doc)
+    assert proc.returncode == 2 and "leave out --cluster-nodes" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "old" in doc.read_text()
+
+
 def test_repeated_runs_combine_to_medians_and_keep_failures():
     from mbds_formal.bench.gr1 import _combine
 
