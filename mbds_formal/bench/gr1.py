@@ -26,6 +26,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -59,6 +60,8 @@ def run_gr1_bench(
     strategy: bool = True,
     repeat: int = 1,
     cluster_nodes: int | None = None,
+    reorder_method: str | None = None,
+    first_reorder: int | None = None,
     on_row: Callable[[dict, int, int], None] | None = None,
 ) -> list[dict]:
     """Solve every ``*.slugsin`` in ``dir`` with each tool; one row per instance.
@@ -74,6 +77,10 @@ def run_gr1_bench(
     ``cluster_nodes`` sets our relations' clustering budget
     (:attr:`~mbds_formal.games.arena.GR1Game.cluster_nodes`; ``None``: the default),
     to measure its effect; omega's monolithic relations are not clustered.
+    ``reorder_method`` (a name of :data:`mbds_formal.bench.cudd_ctl.METHODS`) and
+    ``first_reorder`` (live nodes) set CUDD's dynamic reordering method and the
+    threshold of its first reordering for ours (``None``: group sifting at 4096
+    nodes, as shipped); omega keeps dd.cudd's defaults.
     ``on_row(row, done, total)`` is called as each row completes (for progress).
     """
     files = sorted(Path(dir).glob("*.slugsin"), key=_natural)
@@ -81,6 +88,7 @@ def run_gr1_bench(
         rx = re.compile(only)
         files = [f for f in files if rx.search(f.stem)]
     slugs_bin = shutil.which("slugs") if slugs else None
+    knobs = _Knobs(cluster_nodes, reorder_method, first_reorder)
     rows = []
     for f in files:
         row: dict = {"instance": f.stem}
@@ -88,7 +96,7 @@ def run_gr1_bench(
         runs: dict[str, list[dict]] = {t: [] for t in tools}
         for _ in range(repeat):
             for t in tools:
-                runs[t].append(_run_worker(t, f, timeout, strategy, cluster_nodes))
+                runs[t].append(_run_worker(t, f, timeout, strategy, knobs))
         for t in tools:
             row.update(_prefix(t, _combine(runs[t])))
         if not omega:
@@ -134,14 +142,50 @@ def _prefix(tool: str, d: dict) -> dict:
     return {f"{tool}_{k}": v for k, v in d.items()}
 
 
+@dataclass(frozen=True)
+class _Knobs:
+    """Settings of ours that differ from the solver as shipped (``None``: as shipped)."""
+
+    cluster_nodes: int | None = None
+    reorder_method: str | None = None
+    first_reorder: int | None = None
+
+    def argv(self) -> list[str]:
+        out: list[str] = []
+        for flag, v in (
+            ("--cluster-nodes", self.cluster_nodes),
+            ("--reorder-method", self.reorder_method),
+            ("--first-reorder", self.first_reorder),
+        ):
+            if v is not None:
+                out += [flag, str(v)]
+        return out
+
+    @classmethod
+    def from_argv(cls, argv: list[str]) -> _Knobs:
+        def opt(flag: str) -> str | None:
+            return argv[argv.index(flag) + 1] if flag in argv else None
+
+        nodes, method, first = (
+            opt("--cluster-nodes"),
+            opt("--reorder-method"),
+            opt("--first-reorder"),
+        )
+        return cls(
+            None if nodes is None else int(nodes),
+            method,
+            None if first is None else int(first),
+        )
+
+
 def _run_worker(
-    tool: str, path: Path, timeout: float, strategy: bool, cluster_nodes: int | None = None
+    tool: str, path: Path, timeout: float, strategy: bool, knobs: _Knobs | None = None
 ) -> dict:
     cmd = [sys.executable, "-m", "mbds_formal.bench.gr1", tool, str(path)]
     if not strategy:
         cmd.append("--no-strategy")
-    if cluster_nodes is not None and tool == "ours":
-        cmd += ["--cluster-nodes", str(cluster_nodes)]
+    if knobs is not None and tool == "ours":
+        cmd += knobs.argv()
     try:
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
     except subprocess.TimeoutExpired as e:
@@ -184,7 +228,13 @@ def _partial(verdict: str, win_s: float, peak: int | None) -> None:
     print(json.dumps({"verdict": verdict, "win_s": win_s, "peak_nodes": peak}), flush=True)
 
 
-def _worker_ours(path: str, strategy: bool, cluster_nodes: int | None = None) -> dict:
+def _worker_ours(
+    path: str,
+    strategy: bool,
+    cluster_nodes: int | None = None,
+    reorder_method: str | None = None,
+    first_reorder: int | None = None,
+) -> dict:
     from mbds_formal.games.gr1 import solve_gr1
     from mbds_formal.games.slugs import read_slugsin
     from mbds_formal.games.strategy import extract_strategy
@@ -193,6 +243,10 @@ def _worker_ours(path: str, strategy: bool, cluster_nodes: int | None = None) ->
     game = read_slugsin(path, "cudd")
     if cluster_nodes is not None:
         game.cluster_nodes = cluster_nodes
+    if reorder_method is not None or first_reorder is not None:
+        from mbds_formal.bench.cudd_ctl import set_reordering
+
+        set_reordering(game.bdd, method=reorder_method, first=first_reorder)
     t0 = time.perf_counter()
     res = solve_gr1(game, early_unrealizable=False)
     win_s = time.perf_counter() - t0
@@ -209,7 +263,18 @@ def _worker_ours(path: str, strategy: bool, cluster_nodes: int | None = None) ->
         "strategy_s": strat_s,
         "peak_nodes": peak_nodes(game.bdd),
         "clusters": [len(game.env_rel.parts), len(game.sys_rel.parts)],
+        "reorderings": _reorderings(game.bdd),
     }
+
+
+def _reorderings(bdd: Any) -> int | None:
+    """CUDD's count of dynamic reorderings, where the layout is known (else ``None``)."""
+    from mbds_formal.bench.cudd_ctl import CuddControlError, reorderings
+
+    try:
+        return reorderings(bdd)
+    except CuddControlError:
+        return None
 
 
 def omega_automaton(text: str, *, filename: str = "<slugsin>") -> tuple[Any, GR1Game]:
@@ -373,9 +438,11 @@ if __name__ == "__main__":  # the per-instance worker: python -m mbds_formal.ben
     tool, file = sys.argv[1], sys.argv[2]
     strat = "--no-strategy" not in sys.argv
     if tool == "ours":
-        budget = None
-        if "--cluster-nodes" in sys.argv:
-            budget = int(sys.argv[sys.argv.index("--cluster-nodes") + 1])
-        print(json.dumps(_worker_ours(file, strat, budget)))
+        k = _Knobs.from_argv(sys.argv)
+        print(
+            json.dumps(
+                _worker_ours(file, strat, k.cluster_nodes, k.reorder_method, k.first_reorder)
+            )
+        )
     else:
         print(json.dumps(_worker_omega(file, strat)))

@@ -98,6 +98,20 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "transition part apart), to measure its effect",
     )
     pg.add_argument(
+        "--reorder-method",
+        choices=sorted(_reorder_methods()),
+        metavar="NAME",
+        help="CUDD's dynamic reordering method for ours (default group-sift, dd.cudd's), to "
+        "measure its effect: " + ", ".join(sorted(_reorder_methods())),
+    )
+    pg.add_argument(
+        "--first-reorder",
+        type=positive_int,
+        metavar="N",
+        help="live BDD nodes at which CUDD first reorders for ours (default 4096, CUDD's), "
+        "to measure its effect",
+    )
+    pg.add_argument(
         "--no-strategy",
         action="store_true",
         help="winning sets only: skip both tools' strategies (much faster where omega's "
@@ -267,6 +281,12 @@ def _short(v: object) -> str:
     return f"{v:.3g}" if isinstance(v, float) else str(v)
 
 
+def _reorder_methods() -> list[str]:
+    from mbds_formal.bench.cudd_ctl import METHODS
+
+    return list(METHODS)
+
+
 def _clock(s: float) -> str:
     m, sec = divmod(int(s), 60)
     return f"{m}m{sec:02d}s" if m else f"{sec}s"
@@ -277,10 +297,16 @@ def _gr1(args: argparse.Namespace) -> int:
 
     if not Path(args.dir).is_dir():
         raise MbdsError(f"{args.dir}: not a folder of .slugsin files")
-    if args.write and args.cluster_nodes is not None:
+    knobs = {
+        "--cluster-nodes": args.cluster_nodes,
+        "--reorder-method": args.reorder_method,
+        "--first-reorder": args.first_reorder,
+    }
+    given = [flag for flag, v in knobs.items() if v is not None]
+    if args.write and given:
         raise MbdsError(
-            "--write records the solver as it ships: leave out --cluster-nodes, or print "
-            "the table without --write"
+            f"--write records the solver as it ships: leave out {' and '.join(given)}, or "
+            "print the table without --write"
         )
     bar = _Progress("gr1")
     rows: list[dict] = []
@@ -302,6 +328,8 @@ def _gr1(args: argparse.Namespace) -> int:
             strategy=not args.no_strategy,
             repeat=args.repeat,
             cluster_nodes=args.cluster_nodes,
+            reorder_method=args.reorder_method,
+            first_reorder=args.first_reorder,
             on_row=on_row,
         )
     except KeyboardInterrupt:
@@ -311,6 +339,10 @@ def _gr1(args: argparse.Namespace) -> int:
     print("\n" + bg.format_gr1_footer(rows) + "\n")
     if args.cluster_nodes is not None:
         print(f"(ours with a clustering budget of {args.cluster_nodes} nodes, not the default)\n")
+    if args.reorder_method is not None:
+        print(f"(ours with CUDD's {args.reorder_method} reordering, not group-sift)\n")
+    if args.first_reorder is not None:
+        print(f"(ours first reordering at {args.first_reorder} live nodes, not 4096)\n")
     if args.write:
         replace_section(args.write, "GR(1) games", bg.format_gr1_markdown(rows))
     return 0

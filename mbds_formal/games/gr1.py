@@ -91,7 +91,9 @@ def solve_gr1(
     bdd, ctx = game.bdd, game.ctx
     if reorder == "auto":
         reorder = "first" if backend_name(bdd) == "cudd" else "never"
-    if reorder in ("first", "always"):
+    if reorder in ("first", "always") and not bdd.configure()["reordering"]:
+        # left as it is where it is already on (and so its method, which
+        # mbds_formal.bench.cudd_ctl may have chosen for a measurement)
         bdd.configure(reordering=True)
     # The relations are clustered here, while sifting is on, so that the
     # first orders are chosen around them and not around the first iterates.

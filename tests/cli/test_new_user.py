@@ -296,6 +296,24 @@ def test_bench_gr1_cluster_nodes_reaches_our_solver(tmp_path):
     assert len(proc.stderr.strip().splitlines()) == 1 and "old" in doc.read_text()
 
 
+def test_bench_gr1_reorder_controls_reach_our_worker(tmp_path):
+    pytest.importorskip("dd.cudd")
+    spec = "[INPUT]\nr\n[OUTPUT]\ng\n[SYS_TRANS]\n| ! g' r'\n"
+    write(tmp_path / "a1.slugsin", spec)
+    args = ("bench", "gr1", str(tmp_path), "--no-omega", "--no-strategy")
+    proc = mbds(*args, "--reorder-method", "sift", "--first-reorder", "100")
+    assert proc.returncode == 0, proc.stderr
+    assert "CUDD's sift reordering, not group-sift" in proc.stdout
+    assert "first reordering at 100 live nodes" in proc.stdout
+    assert "| realizable |" in proc.stdout
+    proc = mbds(*args, "--reorder-method", "linear")
+    assert proc.returncode == 2 and "invalid choice" in proc.stderr
+    doc = write(tmp_path / "b.md", "# B\n\n## GR(1) games\n\nold\n")
+    proc = mbds(*args, "--first-reorder", "100", "--write", doc)
+    assert proc.returncode == 2 and "leave out --first-reorder" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "old" in doc.read_text()
+
+
 def test_repeated_runs_combine_to_medians_and_keep_failures():
     from mbds_formal.bench.gr1 import _combine
 
