@@ -298,6 +298,12 @@ def test_bench_gr1_cluster_nodes_reaches_our_solver(tmp_path):
 
 def test_bench_gr1_reorder_controls_reach_our_worker(tmp_path):
     pytest.importorskip("dd.cudd")
+    import dd
+
+    from mbds_formal.bench.cudd_ctl import KNOWN_DD
+
+    if dd.__version__ not in KNOWN_DD:
+        pytest.skip(f"dd {dd.__version__}: bench.cudd_ctl knows the layout of {KNOWN_DD}")
     spec = "[INPUT]\nr\n[OUTPUT]\ng\n[SYS_TRANS]\n| ! g' r'\n"
     write(tmp_path / "a1.slugsin", spec)
     args = ("bench", "gr1", str(tmp_path), "--no-omega", "--no-strategy")

@@ -14,6 +14,13 @@ from mbds_formal.games.slugs import read_slugsin  # noqa: E402
 
 CORPUS = Path(__file__).resolve().parents[2] / "solvers" / "corpus"
 
+import dd  # noqa: E402
+
+known_layout = pytest.mark.skipif(
+    dd.__version__ not in cudd_ctl.KNOWN_DD,
+    reason=f"dd {dd.__version__}: bench.cudd_ctl knows the layout of {cudd_ctl.KNOWN_DD}",
+)
+
 
 def _solve(name: str, **kw) -> tuple[list[str], int, bool]:
     game = read_slugsin(CORPUS / f"{name}.slugsin", "cudd")
@@ -25,6 +32,7 @@ def _solve(name: str, **kw) -> tuple[list[str], int, bool]:
     return order, cudd_ctl.reorderings(game.bdd), res.realizable
 
 
+@known_layout
 def test_method_and_threshold_read_back():
     bdd = cudd.BDD()
     bdd.declare("a", "b")
@@ -37,6 +45,7 @@ def test_method_and_threshold_read_back():
     assert cudd_ctl.reordering_method(bdd) == "group-sift"
 
 
+@known_layout
 def test_the_solver_keeps_a_chosen_method_and_threshold():
     base_order, base_n, ok = _solve("genbuf_5")
     assert ok and base_n > 0
@@ -57,3 +66,9 @@ def test_refuses_what_it_cannot_reach():
         cudd_ctl.set_reordering(dd.autoref.BDD(), method="sift")
     with pytest.raises(cudd_ctl.CuddControlError, match="unknown reordering method"):
         cudd_ctl.set_reordering(cudd.BDD(), method="linear")
+
+
+def test_an_unknown_dd_version_is_refused_before_memory_is_read(monkeypatch):
+    monkeypatch.setattr(dd, "__version__", "99.0.0")
+    with pytest.raises(cudd_ctl.CuddControlError, match="dd 99.0.0: the layout"):
+        cudd_ctl.set_reordering(cudd.BDD(), method="sift")
