@@ -1,11 +1,12 @@
 """Two CUDD reordering controls that dd.cudd does not wrap, for measurement only.
 
 ``dd.cudd``'s ``configure(reordering=True)`` always asks CUDD for group sifting,
-and the number of live nodes at which CUDD first reorders (4096; after each
-reordering CUDD sets the next threshold to twice the live nodes) cannot be set
-from Python. ``mbds bench gr1 --reorder-method NAME --first-reorder N`` measures
-what these two choices do to our GR(1) solver. The solver as shipped uses
-neither: it keeps dd.cudd's group sifting and CUDD's threshold.
+and the number of live nodes at which CUDD next reorders (4004 in a fresh
+manager, CUDD's ``DD_FIRST_REORDER``; after each reordering CUDD sets a new one
+from the live nodes) cannot be set from Python. ``mbds bench gr1 --reorder-method
+NAME --first-reorder N`` measures what these two choices do to our GR(1) solver.
+The solver as shipped uses neither: it keeps dd.cudd's group sifting and CUDD's
+threshold.
 
 CUDD's own functions are called through :mod:`ctypes`, on the symbols that
 dd.cudd's extension module exports. The ``DdManager`` pointer is read from the

@@ -79,8 +79,10 @@ def run_gr1_bench(
     to measure its effect; omega's monolithic relations are not clustered.
     ``reorder_method`` (a name of :data:`mbds_formal.bench.cudd_ctl.METHODS`) and
     ``first_reorder`` (live nodes) set CUDD's dynamic reordering method and the
-    threshold of its first reordering for ours (``None``: group sifting at 4096
-    nodes, as shipped); omega keeps dd.cudd's defaults.
+    threshold of its first reordering after the file is read, for ours
+    (``None``: as shipped, group sifting at CUDD's own threshold: 4004 nodes, or
+    the one CUDD set after a reordering while parsing); omega keeps dd.cudd's
+    defaults.
     ``on_row(row, done, total)`` is called as each row completes (for progress).
     """
     files = sorted(Path(dir).glob("*.slugsin"), key=_natural)

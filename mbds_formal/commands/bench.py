@@ -108,8 +108,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--first-reorder",
         type=positive_int,
         metavar="N",
-        help="live BDD nodes at which CUDD first reorders for ours (default 4096, CUDD's), "
-        "to measure its effect",
+        help="live BDD nodes at which CUDD first reorders for ours once the file is read "
+        "(default CUDD's own: 4004, or the one CUDD set after a reordering while "
+        "parsing), to measure its effect",
     )
     pg.add_argument(
         "--no-strategy",
@@ -342,7 +343,10 @@ def _gr1(args: argparse.Namespace) -> int:
     if args.reorder_method is not None:
         print(f"(ours with CUDD's {args.reorder_method} reordering, not group-sift)\n")
     if args.first_reorder is not None:
-        print(f"(ours first reordering at {args.first_reorder} live nodes, not 4096)\n")
+        print(
+            f"(ours first reordering at {args.first_reorder} live nodes after parsing, "
+            "not CUDD's own threshold)\n"
+        )
     if args.write:
         replace_section(args.write, "GR(1) games", bg.format_gr1_markdown(rows))
     return 0
