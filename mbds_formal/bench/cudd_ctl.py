@@ -21,6 +21,7 @@ CUDD reports before anything is changed. Anything else raises
 from __future__ import annotations
 
 import ctypes
+import functools
 from typing import Any
 
 __all__ = [
@@ -68,7 +69,9 @@ class CuddControlError(RuntimeError):
     """The CUDD controls cannot be reached safely on this installation."""
 
 
+@functools.cache
 def _lib() -> ctypes.CDLL:
+    """dd.cudd's extension as a ctypes library, with the signatures used here (loaded once)."""
     import dd.cudd
 
     lib = ctypes.CDLL(dd.cudd.__file__)
